@@ -1,0 +1,24 @@
+//! The arm description of a PBT manipulator: units, sizes, modes, limits, motors, host arm.
+//!
+//! An arm is read from one TOML file; the common case is a line per unit:
+//! ```
+//! let arm = pbt_model::parse("units = [{ size = \"large\" }, { size = \"medium\" }]", "arm.toml")?;
+//! assert_eq!(arm.n_units(), 2);
+//! assert_eq!(arm.units[0].l, 0.16);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//! Lengths are `[m]`, angles `[rad]`, masses `[kg]`. Conventions: `shared/CONVENTIONS.md`.
+#![deny(missing_docs)]
+
+mod config;
+mod mode;
+mod motor;
+pub mod sampling;
+mod size;
+mod spec;
+
+pub use config::{load, parse, ConfigError, UnitLabel};
+pub use mode::{Mode, ModeString, ModeStringError, MAX_UNITS};
+pub use motor::{MotorRef, MotorSpec, UnitMotors};
+pub use size::{Size, SizePreset};
+pub use spec::{isometry_xyz_rpy, ArmSpec, DhTable, DriverSpec, HostArm, UnitSpec};
