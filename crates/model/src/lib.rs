@@ -11,6 +11,7 @@
 #![deny(missing_docs)]
 
 mod config;
+pub mod mass;
 mod mode;
 mod motor;
 pub mod sampling;
