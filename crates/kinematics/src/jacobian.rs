@@ -1,0 +1,84 @@
+//! Analytic Jacobians and Yoshikawa manipulability.
+
+use crate::arm::{Arm, JointAxis, Visit, MAX_DOF};
+use crate::error::KinematicsError;
+use crate::pose::Pose;
+use nalgebra::{Matrix3, Matrix3xX, Matrix6xX, SMatrix, Vector3};
+use pbt_model::{Mode, ModeString};
+
+struct Axes {
+    axes: [JointAxis; MAX_DOF],
+}
+
+impl Visit for Axes {
+    #[inline]
+    fn joint(&mut self, index: usize, axis: JointAxis) {
+        self.axes[index] = axis;
+    }
+}
+
+impl Axes {
+    fn new() -> Self {
+        Axes {
+            axes: [JointAxis::Scissor {
+                axis: Vector3::zeros(),
+                rate: 0.0,
+            }; MAX_DOF],
+        }
+    }
+}
+
+/// Translational manipulability `w = sqrt(det(J Jᵀ))` of a 3×n Jacobian (0 when rank < 3).
+pub fn manipulability_of(jjt: &Matrix3<f64>) -> f64 {
+    jjt.determinant().max(0.0).sqrt()
+}
+
+impl Arm {
+    /// End-effector pose and the translational Jacobian in a fixed buffer (first `dof` columns).
+    #[inline]
+    pub(crate) fn jacobian_fixed(&self, q: &[f64], modes: &[Mode]) -> (Pose, SMatrix<f64, 3, MAX_DOF>) {
+        let mut v = Axes::new();
+        let pose = self.walk(q, modes, &mut v);
+        let mut j = SMatrix::<f64, 3, MAX_DOF>::zeros();
+        for (k, a) in v.axes.iter().take(self.dof()).enumerate() {
+            let col = match *a {
+                JointAxis::Revolute { origin, axis } => axis.cross(&(pose.p - origin)),
+                JointAxis::Scissor { axis, rate } => axis * rate,
+            };
+            j.set_column(k, &col);
+        }
+        (pose, j)
+    }
+
+    /// Translational Jacobian `∂p_ee/∂q` (3×n).
+    pub fn jacobian(&self, q: &[f64], modes: &ModeString) -> Result<Matrix3xX<f64>, KinematicsError> {
+        self.check(q, modes)?;
+        let (_, j) = self.jacobian_fixed(q, modes.modes());
+        Ok(Matrix3xX::from_fn(self.dof(), |r, c| j[(r, c)]))
+    }
+
+    /// Geometric Jacobian (6×n): rows 0–2 linear velocity of the end effector, rows 3–5 angular
+    /// velocity, both in the world frame.
+    pub fn geometric_jacobian(&self, q: &[f64], modes: &ModeString) -> Result<Matrix6xX<f64>, KinematicsError> {
+        self.check(q, modes)?;
+        let mut v = Axes::new();
+        let pose = self.walk(q, modes.modes(), &mut v);
+        let mut j = Matrix6xX::zeros(self.dof());
+        for (k, a) in v.axes.iter().take(self.dof()).enumerate() {
+            let (lin, ang) = match *a {
+                JointAxis::Revolute { origin, axis } => (axis.cross(&(pose.p - origin)), axis),
+                JointAxis::Scissor { axis, rate } => (axis * rate, Vector3::zeros()),
+            };
+            j.fixed_view_mut::<3, 1>(0, k).copy_from(&lin);
+            j.fixed_view_mut::<3, 1>(3, k).copy_from(&ang);
+        }
+        Ok(j)
+    }
+
+    /// Yoshikawa translational manipulability `sqrt(det(J Jᵀ))`, J the 3×n translational Jacobian.
+    pub fn manipulability(&self, q: &[f64], modes: &ModeString) -> Result<f64, KinematicsError> {
+        self.check(q, modes)?;
+        let (_, j) = self.jacobian_fixed(q, modes.modes());
+        Ok(manipulability_of(&(j * j.transpose())))
+    }
+}
