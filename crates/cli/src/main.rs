@@ -1,0 +1,39 @@
+//! The `pbt` command: kinematics queries and URDF export on an arm config.
+
+mod args;
+mod kin;
+
+use clap::Parser;
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let cli = args::Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            if is_broken_pipe(&e) {
+                return ExitCode::SUCCESS;
+            }
+            eprintln!("pbt: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
+    use args::Command as C;
+    match cli.command {
+        C::Fk(a) => kin::fk(&a),
+        C::Jacobian(a) => kin::jacobian(&a),
+        C::Ik(a) => kin::ik(&a),
+        C::Urdf(a) => kin::urdf(&a),
+        C::Batch(a) => kin::batch(&a),
+    }
+}
