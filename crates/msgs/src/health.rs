@@ -1,0 +1,304 @@
+//! Health messages: [`Heartbeat`] (one per node, periodic) and [`Event`] (things that happen once).
+
+use iceoryx2::prelude::ZeroCopySend;
+use serde_json::{json, Value};
+
+use crate::message::{json, message};
+use crate::{qos, FixedStr, Header};
+
+/// Buckets of [`Heartbeat::jitter_hist`].
+pub const JITTER_BUCKETS: usize = 16;
+
+/// Upper edges `[ns]` of the jitter buckets; bucket i counts cycles whose start was late by less
+/// than `JITTER_BUCKET_EDGES_NS[i]` (and at least the previous edge); the last bucket is open.
+pub const JITTER_BUCKET_EDGES_NS: [u64; JITTER_BUCKETS - 1] = [
+    1_000, 2_000, 5_000, 10_000, 20_000, 50_000, 100_000, 200_000, 500_000, 1_000_000, 2_000_000,
+    5_000_000, 10_000_000, 20_000_000, 50_000_000,
+];
+
+/// The bucket for a lateness of `jitter_ns`.
+pub fn jitter_bucket(jitter_ns: u64) -> usize {
+    JITTER_BUCKET_EDGES_NS
+        .iter()
+        .position(|&edge| jitter_ns < edge)
+        .unwrap_or(JITTER_BUCKETS - 1)
+}
+
+/// Life-cycle state of a node, [`Heartbeat::state`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum NodeRunState {
+    /// Setting up; not cycling yet.
+    Starting = 0,
+    /// Cycling normally.
+    Running = 1,
+    /// Cycling, but with a fault or missed deadlines.
+    Degraded = 2,
+    /// Shutting down in order (last heartbeat).
+    Stopping = 3,
+}
+
+impl NodeRunState {
+    /// Decodes a wire code; unknown codes read as [`NodeRunState::Degraded`].
+    pub fn from_code(code: u8) -> Self {
+        match code {
+            0 => Self::Starting,
+            1 => Self::Running,
+            3 => Self::Stopping,
+            _ => Self::Degraded,
+        }
+    }
+
+    /// Lower-case name for logs and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Starting => "starting",
+            Self::Running => "running",
+            Self::Degraded => "degraded",
+            Self::Stopping => "stopping",
+        }
+    }
+}
+
+message! {
+    /// Liveness and cycle statistics of one node on `pbt/<arm>/heartbeat` (every node publishes
+    /// there; the launcher watches it). Statistics are totals since the node started.
+    pub struct Heartbeat = "pbt::Heartbeat.v1", qos = qos::HEARTBEAT;
+    {
+        /// Sequence and send time.
+        pub header: Header,
+        /// The node's name (also its iceoryx2 node name).
+        pub node_name: FixedStr<48>,
+        /// Process id.
+        pub pid: u32,
+        /// [`NodeRunState`] code.
+        pub state: u8,
+        /// Always zero.
+        pub pad0: [u8; 3],
+        /// Configured cycle period `[ns]`; 0 for nodes that only react to events.
+        pub period_ns: u64,
+        /// Mean measured period between cycle starts `[ns]`.
+        pub measured_period_ns: u64,
+        /// Cycles run.
+        pub cycles: u64,
+        /// Cycle slots skipped because a cycle ran past the next start.
+        pub missed_cycles: u64,
+        /// Cycles whose work took longer than the period.
+        pub overruns: u64,
+        /// Largest lateness of a cycle start `[ns]`.
+        pub jitter_max_ns: u64,
+        /// Mean lateness of a cycle start `[ns]`.
+        pub jitter_mean_ns: u64,
+        /// Longest cycle work `[ns]`.
+        pub exec_max_ns: u64,
+        /// Mean cycle work `[ns]`.
+        pub exec_mean_ns: u64,
+        /// Time since the node started `[ns]`.
+        pub uptime_ns: u64,
+        /// Lateness histogram, edges in [`JITTER_BUCKET_EDGES_NS`].
+        pub jitter_hist: [u64; JITTER_BUCKETS],
+    }
+}
+
+impl Default for Heartbeat {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            node_name: FixedStr::EMPTY,
+            pid: 0,
+            state: NodeRunState::Starting as u8,
+            pad0: [0; 3],
+            period_ns: 0,
+            measured_period_ns: 0,
+            cycles: 0,
+            missed_cycles: 0,
+            overruns: 0,
+            jitter_max_ns: 0,
+            jitter_mean_ns: 0,
+            exec_max_ns: 0,
+            exec_mean_ns: 0,
+            uptime_ns: 0,
+            jitter_hist: [0; JITTER_BUCKETS],
+        }
+    }
+}
+
+impl Heartbeat {
+    /// The node's state.
+    pub fn state(&self) -> NodeRunState {
+        NodeRunState::from_code(self.state)
+    }
+
+    fn json_value(&self) -> Value {
+        json!({
+            "header": json::header(&self.header),
+            "node_name": self.node_name.as_str(),
+            "pid": self.pid,
+            "state": self.state().name(),
+            "period_ns": self.period_ns,
+            "measured_period_ns": self.measured_period_ns,
+            "cycles": self.cycles,
+            "missed_cycles": self.missed_cycles,
+            "overruns": self.overruns,
+            "jitter_max_ns": self.jitter_max_ns,
+            "jitter_mean_ns": self.jitter_mean_ns,
+            "exec_max_ns": self.exec_max_ns,
+            "exec_mean_ns": self.exec_mean_ns,
+            "uptime_ns": self.uptime_ns,
+            "jitter_hist": self.jitter_hist,
+        })
+    }
+}
+
+/// What an [`Event`] reports: [`Event::kind`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u16)]
+pub enum EventKind {
+    /// Emergency stop triggered; every driver holds or disables.
+    EStop = 1,
+    /// Emergency stop released.
+    EStopCleared = 2,
+    /// A module finished a mode switch; `value` holds the new mode bits of the arm.
+    ModeSwitchDone = 3,
+    /// A node came back after a crash; `value` holds the new pid.
+    NodeRestarted = 4,
+    /// A driver plugin was swapped at run time.
+    PluginSwapped = 5,
+    /// A fault; `code` holds fault bits.
+    Fault = 6,
+    /// Anything else worth a log line.
+    Info = 7,
+}
+
+impl EventKind {
+    /// Decodes a wire code.
+    pub fn from_code(code: u16) -> Option<Self> {
+        Some(match code {
+            1 => Self::EStop,
+            2 => Self::EStopCleared,
+            3 => Self::ModeSwitchDone,
+            4 => Self::NodeRestarted,
+            5 => Self::PluginSwapped,
+            6 => Self::Fault,
+            7 => Self::Info,
+            _ => return None,
+        })
+    }
+
+    /// Snake-case name for logs and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::EStop => "estop",
+            Self::EStopCleared => "estop_cleared",
+            Self::ModeSwitchDone => "mode_switch_done",
+            Self::NodeRestarted => "node_restarted",
+            Self::PluginSwapped => "plugin_swapped",
+            Self::Fault => "fault",
+            Self::Info => "info",
+        }
+    }
+}
+
+/// [`Event::severity`]: informational.
+pub const SEVERITY_INFO: u8 = 0;
+/// [`Event::severity`]: needs attention.
+pub const SEVERITY_WARNING: u8 = 1;
+/// [`Event::severity`]: motion stopped or unsafe.
+pub const SEVERITY_CRITICAL: u8 = 2;
+
+message! {
+    /// A one-off occurrence on `pbt/<arm>/events` (lossless, any node may publish).
+    pub struct Event = "pbt::Event.v1", qos = qos::EVENTS;
+    {
+        /// Sequence and time of the occurrence.
+        pub header: Header,
+        /// [`EventKind`] code.
+        pub kind: u16,
+        /// [`SEVERITY_INFO`], [`SEVERITY_WARNING`] or [`SEVERITY_CRITICAL`].
+        pub severity: u8,
+        /// Always zero.
+        pub pad0: u8,
+        /// Module number k concerned (1-based), 0 = the whole arm.
+        pub module: u16,
+        /// Always zero.
+        pub pad1: u16,
+        /// Kind-specific code (fault bits for [`EventKind::Fault`]).
+        pub code: u32,
+        /// Always zero.
+        pub pad2: u32,
+        /// Kind-specific value (see [`EventKind`]).
+        pub value: i64,
+        /// Name of the node that reports it.
+        pub source: FixedStr<48>,
+        /// Human-readable text.
+        pub text: FixedStr<64>,
+    }
+}
+
+impl Default for Event {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            kind: EventKind::Info as u16,
+            severity: SEVERITY_INFO,
+            pad0: 0,
+            module: 0,
+            pad1: 0,
+            code: 0,
+            pad2: 0,
+            value: 0,
+            source: FixedStr::EMPTY,
+            text: FixedStr::EMPTY,
+        }
+    }
+}
+
+impl Event {
+    /// An event of `kind` from `source` with `text`, other fields zero.
+    pub fn new(kind: EventKind, source: &str, text: &str) -> Self {
+        let severity = match kind {
+            EventKind::EStop => SEVERITY_CRITICAL,
+            EventKind::Fault | EventKind::NodeRestarted => SEVERITY_WARNING,
+            _ => SEVERITY_INFO,
+        };
+        Self {
+            kind: kind as u16,
+            severity,
+            source: FixedStr::new(source),
+            text: FixedStr::new(text),
+            ..Self::default()
+        }
+    }
+
+    /// The kind, `None` for a code from a newer pbt.
+    pub fn kind(&self) -> Option<EventKind> {
+        EventKind::from_code(self.kind)
+    }
+
+    fn json_value(&self) -> Value {
+        json!({
+            "header": json::header(&self.header),
+            "kind": self.kind().map_or("unknown", |k| k.name()),
+            "severity": self.severity,
+            "module": self.module,
+            "code": self.code,
+            "value": self.value,
+            "source": self.source.as_str(),
+            "text": self.text.as_str(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jitter_buckets_cover_everything() {
+        assert_eq!(jitter_bucket(0), 0);
+        assert_eq!(jitter_bucket(999), 0);
+        assert_eq!(jitter_bucket(1_000), 1);
+        assert_eq!(jitter_bucket(49_999_999), JITTER_BUCKETS - 2);
+        assert_eq!(jitter_bucket(u64::MAX), JITTER_BUCKETS - 1);
+    }
+}
