@@ -26,8 +26,18 @@ impl Mode {
 }
 
 /// Ordered modes of an arm's units, unit 1 first; written as a string like `"BP"`.
-#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct ModeString(Vec<Mode>);
+/// Fixed capacity ([`MAX_UNITS`]), so it is `Copy` and never allocates.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct ModeString {
+    modes: [Mode; MAX_UNITS],
+    len: u8,
+}
+
+impl fmt::Debug for ModeString {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "ModeString({self})")
+    }
+}
 
 /// Why a mode string did not parse.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -68,7 +78,12 @@ impl ModeString {
                 len: modes.len(),
             });
         }
-        Ok(Self(modes))
+        let mut fixed = [Mode::Prismatic; MAX_UNITS];
+        fixed[..modes.len()].copy_from_slice(&modes);
+        Ok(Self {
+            modes: fixed,
+            len: modes.len() as u8,
+        })
     }
 
     /// All prismatic, `n` units.
@@ -82,8 +97,8 @@ impl ModeString {
             return Vec::new();
         }
         (0..1u32 << n)
-            .map(|bits| {
-                ModeString(
+            .filter_map(|bits| {
+                ModeString::new(
                     (0..n)
                         .map(|i| {
                             if bits >> (n - 1 - i) & 1 == 1 {
@@ -94,33 +109,34 @@ impl ModeString {
                         })
                         .collect(),
                 )
+                .ok()
             })
             .collect()
     }
 
     /// Number of units covered.
     pub fn len(&self) -> usize {
-        self.0.len()
+        usize::from(self.len)
     }
 
     /// Never true for a constructed value; present for API symmetry.
     pub fn is_empty(&self) -> bool {
-        self.0.is_empty()
+        self.len == 0
     }
 
     /// The modes, unit 1 first.
     pub fn modes(&self) -> &[Mode] {
-        &self.0
+        &self.modes[..self.len()]
     }
 
     /// The mode of unit `i` (0-based).
     pub fn get(&self, i: usize) -> Option<Mode> {
-        self.0.get(i).copied()
+        self.modes().get(i).copied()
     }
 
     /// Bit `i` set when unit `i` bends; the wire form used in messages.
     pub fn to_bits(&self) -> u8 {
-        self.0
+        self.modes()
             .iter()
             .enumerate()
             .fold(0u8, |acc, (i, m)| acc | (u8::from(*m == Mode::Bending) << i))
@@ -173,7 +189,7 @@ impl FromStr for ModeString {
 
 impl fmt::Display for ModeString {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        for m in &self.0 {
+        for m in self.modes() {
             write!(f, "{}", m.letter())?;
         }
         Ok(())
