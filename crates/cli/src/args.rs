@@ -64,7 +64,12 @@ pub struct IkArgs {
     #[arg(long, short = 'm')]
     pub modes: Option<String>,
     /// Target position x,y,z [m].
-    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, required = true)]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        required = true
+    )]
     pub target: Vec<f64>,
     /// Free angle of the closed forms [rad]: θ1 in PP, φ1 in PB, φ2 in BP and BB.
     #[arg(long, allow_negative_numbers = true)]

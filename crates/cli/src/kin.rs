@@ -27,7 +27,9 @@ fn q_or_default(spec: &ArmSpec, q: Option<&[f64]>) -> Vec<f64> {
     q.map_or_else(|| spec.q0.clone(), <[f64]>::to_vec)
 }
 
-fn rows<const R: usize>(m: &nalgebra::OMatrix<f64, nalgebra::Const<R>, nalgebra::Dyn>) -> Vec<Vec<f64>> {
+fn rows<const R: usize>(
+    m: &nalgebra::OMatrix<f64, nalgebra::Const<R>, nalgebra::Dyn>,
+) -> Vec<Vec<f64>> {
     (0..R).map(|r| m.row(r).iter().copied().collect()).collect()
 }
 
@@ -51,15 +53,26 @@ fn fk_value(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<Value> {
 fn jacobian_value(arm: &Arm, modes: &ModeString, q: &[f64], geometric: bool) -> Result<Value> {
     let j = arm.jacobian(q, modes)?;
     let w = arm.manipulability(q, modes)?;
-    let mut v = json!({"modes": modes.to_string(), "q": q, "jacobian": rows(&j), "manipulability": w});
+    let mut v =
+        json!({"modes": modes.to_string(), "q": q, "jacobian": rows(&j), "manipulability": w});
     if geometric {
         v["geometric"] = json!(rows(&arm.geometric_jacobian(q, modes)?));
     }
     Ok(v)
 }
 
-fn ik_value(arm: &Arm, modes: Option<&ModeString>, target: &[f64], free: Option<f64>, numeric: bool, seed: u64) -> Result<Value, IkError> {
-    let opts = NumericIkOptions { seed, ..Default::default() };
+fn ik_value(
+    arm: &Arm,
+    modes: Option<&ModeString>,
+    target: &[f64],
+    free: Option<f64>,
+    numeric: bool,
+    seed: u64,
+) -> Result<Value, IkError> {
+    let opts = NumericIkOptions {
+        seed,
+        ..Default::default()
+    };
     let t = Vector3::new(target[0], target[1], target[2]);
     let sols = match (numeric, modes) {
         (true, Some(m)) => vec![arm.ik_numeric(&t, m, &opts)?],
@@ -102,11 +115,25 @@ pub fn fk(a: &Query) -> Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     let mut out = std::io::stdout().lock();
-    writeln!(out, "arm {}  modes {}  q = {}", spec.name, modes, fmt_vec(&q))?;
-    writeln!(out, "{:<5} {:<10} {:>10} {:>10} {:>10}   z axis", "unit", "frame", "x [m]", "y [m]", "z [m]")?;
+    writeln!(
+        out,
+        "arm {}  modes {}  q = {}",
+        spec.name,
+        modes,
+        fmt_vec(&q)
+    )?;
+    writeln!(
+        out,
+        "{:<5} {:<10} {:>10} {:>10} {:>10}   z axis",
+        "unit", "frame", "x [m]", "y [m]", "z [m]"
+    )?;
     for f in arm.frames(&q, &modes)? {
         let z = f.pose.z();
-        let unit = if f.unit == 0 { "-".to_string() } else { f.unit.to_string() };
+        let unit = if f.unit == 0 {
+            "-".to_string()
+        } else {
+            f.unit.to_string()
+        };
         writeln!(
             out,
             "{unit:<5} {:<10} {:>10.5} {:>10.5} {:>10.5}   ({:+.3}, {:+.3}, {:+.3})",
@@ -133,7 +160,13 @@ pub fn jacobian(a: &JacobianArgs) -> Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     let mut out = std::io::stdout().lock();
-    writeln!(out, "arm {}  modes {}  q = {}", spec.name, modes, fmt_vec(&q))?;
+    writeln!(
+        out,
+        "arm {}  modes {}  q = {}",
+        spec.name,
+        modes,
+        fmt_vec(&q)
+    )?;
     let names = arm.joint_names();
     write!(out, "     ")?;
     for n in &names {
@@ -158,7 +191,11 @@ pub fn jacobian(a: &JacobianArgs) -> Result<ExitCode> {
             writeln!(out)?;
         }
     }
-    writeln!(out, "manipulability w = sqrt(det(J Jᵀ)) = {:.6e}", v["manipulability"].as_f64().unwrap_or(0.0))?;
+    writeln!(
+        out,
+        "manipulability w = sqrt(det(J Jᵀ)) = {:.6e}",
+        v["manipulability"].as_f64().unwrap_or(0.0)
+    )?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -186,7 +223,12 @@ pub fn ik(a: &IkArgs) -> Result<ExitCode> {
     }
     let mut out = std::io::stdout().lock();
     let sols = v["solutions"].as_array().map_or(&[][..], Vec::as_slice);
-    writeln!(out, "target {}  {} solution(s), best manipulability first", fmt_vec(&a.target), sols.len())?;
+    writeln!(
+        out,
+        "target {}  {} solution(s), best manipulability first",
+        fmt_vec(&a.target),
+        sols.len()
+    )?;
     write!(out, "{:<6}", "modes")?;
     for n in arm.joint_names() {
         write!(out, "{n:>10}")?;
@@ -218,11 +260,15 @@ pub fn urdf(a: &Query) -> Result<ExitCode> {
 }
 
 fn batch_one(arm: &Arm, spec: &ArmSpec, req: &Value) -> Result<Value> {
-    let cmd = req["cmd"].as_str().context("missing \"cmd\" (fk, jacobian, ik, urdf)")?;
+    let cmd = req["cmd"]
+        .as_str()
+        .context("missing \"cmd\" (fk, jacobian, ik, urdf)")?;
     let modes_s = req.get("modes").and_then(Value::as_str);
     let q: Option<Vec<f64>> = match req.get("q") {
         None | Some(Value::Null) => None,
-        Some(v) => Some(serde_json::from_value(v.clone()).context("\"q\" must be an array of numbers")?),
+        Some(v) => {
+            Some(serde_json::from_value(v.clone()).context("\"q\" must be an array of numbers")?)
+        }
     };
     match cmd {
         "fk" => {
@@ -235,7 +281,8 @@ fn batch_one(arm: &Arm, spec: &ArmSpec, req: &Value) -> Result<Value> {
             jacobian_value(arm, &modes, &q_or_default(spec, q.as_deref()), geometric)
         }
         "ik" => {
-            let target: Vec<f64> = serde_json::from_value(req["target"].clone()).context("\"target\" must be [x, y, z]")?;
+            let target: Vec<f64> = serde_json::from_value(req["target"].clone())
+                .context("\"target\" must be [x, y, z]")?;
             if target.len() != 3 {
                 bail!("\"target\" must be [x, y, z]");
             }
@@ -247,7 +294,9 @@ fn batch_one(arm: &Arm, spec: &ArmSpec, req: &Value) -> Result<Value> {
         }
         "urdf" => {
             let modes = parse_modes(spec, modes_s)?;
-            Ok(json!({"urdf": urdf_export::export(arm, &modes, &q_or_default(spec, q.as_deref()))?}))
+            Ok(
+                json!({"urdf": urdf_export::export(arm, &modes, &q_or_default(spec, q.as_deref()))?}),
+            )
         }
         other => bail!("unknown cmd {other:?} (fk, jacobian, ik, urdf)"),
     }
@@ -281,9 +330,19 @@ pub fn batch(a: &ArmArgs) -> Result<ExitCode> {
         writeln!(out)?;
     }
     out.flush()?;
-    Ok(if failures == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if failures == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 fn fmt_vec(v: &[f64]) -> String {
-    format!("[{}]", v.iter().map(|x| format!("{x:.4}")).collect::<Vec<_>>().join(", "))
+    format!(
+        "[{}]",
+        v.iter()
+            .map(|x| format!("{x:.4}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )
 }

@@ -36,16 +36,28 @@ fn criterion_groups(c: &mut Criterion) {
     let (bp, bpbp, bb) = (m("BP"), m("BPBP"), m("BB"));
     c.bench_function("fk_ee_2_units", |b| b.iter(|| a2.ee(black_box(&q2), &bp)));
     c.bench_function("fk_ee_4_units", |b| b.iter(|| a4.ee(black_box(&q4), &bpbp)));
-    c.bench_function("fk_all_frames_2_units", |b| b.iter(|| a2.frames(black_box(&q2), &bp)));
-    c.bench_function("jacobian_3xn_2_units", |b| b.iter(|| a2.jacobian(black_box(&q2), &bp)));
-    c.bench_function("jacobian_6xn_4_units", |b| b.iter(|| a4.geometric_jacobian(black_box(&q4), &bpbp)));
+    c.bench_function("fk_all_frames_2_units", |b| {
+        b.iter(|| a2.frames(black_box(&q2), &bp))
+    });
+    c.bench_function("jacobian_3xn_2_units", |b| {
+        b.iter(|| a2.jacobian(black_box(&q2), &bp))
+    });
+    c.bench_function("jacobian_6xn_4_units", |b| {
+        b.iter(|| a4.geometric_jacobian(black_box(&q4), &bpbp))
+    });
     let target = a2.ee(&q2, &bb).unwrap();
-    c.bench_function("ik_analytic_bb", |b| b.iter(|| a2.ik_analytic(black_box(&target), &bb, None)));
+    c.bench_function("ik_analytic_bb", |b| {
+        b.iter(|| a2.ik_analytic(black_box(&target), &bb, None))
+    });
     let target = a2.ee(&q2, &bp).unwrap();
-    c.bench_function("ik_analytic_bp", |b| b.iter(|| a2.ik_analytic(black_box(&target), &bp, None)));
+    c.bench_function("ik_analytic_bp", |b| {
+        b.iter(|| a2.ik_analytic(black_box(&target), &bp, None))
+    });
     let t4 = a4.ee(&q4, &bpbp).unwrap();
     let opts = NumericIkOptions::default();
-    c.bench_function("ik_numeric_4_units", |b| b.iter(|| a4.ik_numeric(black_box(&t4), &bpbp, &opts)));
+    c.bench_function("ik_numeric_4_units", |b| {
+        b.iter(|| a4.ik_numeric(black_box(&t4), &bpbp, &opts))
+    });
 }
 
 /// ns per call, best of 5 batches (the same method pin_bench uses).
@@ -73,7 +85,10 @@ fn pinocchio(urdf_text: &str, name: &str) -> Option<serde_json::Value> {
         .output()
         .ok()?;
     if !out.status.success() {
-        eprintln!("Pinocchio reference unavailable: {}", String::from_utf8_lossy(&out.stderr));
+        eprintln!(
+            "Pinocchio reference unavailable: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         return None;
     }
     serde_json::from_slice(&out.stdout).ok()
@@ -84,19 +99,41 @@ fn summary() {
     let mut sink = 0.0;
     for (arm, modes, q, name) in [
         (two(), m("BB"), vec![0.1, 0.5, -0.3, 0.8], "bb"),
-        (four(), m("BBBB"), vec![0.1, 0.5, -0.3, 0.8, 0.2, 0.4, -0.5, 0.6], "bbbb"),
+        (
+            four(),
+            m("BBBB"),
+            vec![0.1, 0.5, -0.3, 0.8, 0.2, 0.4, -0.5, 0.6],
+            "bbbb",
+        ),
     ] {
         let fk = time_ns(200_000, || sink += arm.ee(black_box(&q), &modes).unwrap().x);
-        let frames = time_ns(100_000, || sink += arm.frames(black_box(&q), &modes).unwrap().len() as f64);
-        let jac = time_ns(100_000, || sink += arm.geometric_jacobian(black_box(&q), &modes).unwrap()[(0, 0)]);
+        let frames = time_ns(100_000, || {
+            sink += arm.frames(black_box(&q), &modes).unwrap().len() as f64
+        });
+        let jac = time_ns(100_000, || {
+            sink += arm.geometric_jacobian(black_box(&q), &modes).unwrap()[(0, 0)]
+        });
         let text = urdf::export(&arm, &modes, &q).unwrap();
         let pin = pinocchio(&text, name);
         let get = |k: &str| pin.as_ref().and_then(|p| p[k].as_f64());
-        let ratio = |ours: f64, k: &str| get(k).map_or("n/a".to_string(), |t| format!("{t:.1} ns, ours/pin = {:.2}", ours / t));
+        let ratio = |ours: f64, k: &str| {
+            get(k).map_or("n/a".to_string(), |t| {
+                format!("{t:.1} ns, ours/pin = {:.2}", ours / t)
+            })
+        };
         println!("{} units {modes}:", arm.spec().n_units());
-        println!("  FK end effector      {fk:>8.1} ns   Pinocchio forwardKinematics {}", ratio(fk, "fk_ns"));
-        println!("  FK all named frames  {frames:>8.1} ns   Pinocchio FK + updateFramePlacements {}", ratio(frames, "fk_frames_ns"));
-        println!("  geometric Jacobian   {jac:>8.1} ns   Pinocchio computeFrameJacobian {}", ratio(jac, "frame_jacobian_ns"));
+        println!(
+            "  FK end effector      {fk:>8.1} ns   Pinocchio forwardKinematics {}",
+            ratio(fk, "fk_ns")
+        );
+        println!(
+            "  FK all named frames  {frames:>8.1} ns   Pinocchio FK + updateFramePlacements {}",
+            ratio(frames, "fk_frames_ns")
+        );
+        println!(
+            "  geometric Jacobian   {jac:>8.1} ns   Pinocchio computeFrameJacobian {}",
+            ratio(jac, "frame_jacobian_ns")
+        );
     }
     let a2 = two();
     for mode in ["PP", "PB", "BP", "BB"] {
@@ -116,7 +153,9 @@ fn summary() {
             .collect();
         let mut k = 0;
         let t = time_ns(20_000, || {
-            sink += a2.ik_analytic(&targets[k % 1000], &modes, None).map_or(0, |s| s.len()) as f64;
+            sink += a2
+                .ik_analytic(&targets[k % 1000], &modes, None)
+                .map_or(0, |s| s.len()) as f64;
             k += 1;
         });
         println!("  analytic IK {mode}: {t:>7.1} ns per target (all branches)");

@@ -138,7 +138,9 @@ impl Arm {
 
     /// Names of the joints of q, e.g. `["φ1", "θ1", "φ2", "θ2"]` (host joints `q_host1…`).
     pub fn joint_names(&self) -> Vec<String> {
-        let mut names: Vec<String> = (1..=self.spec.host_dof()).map(|k| format!("q_host{k}")).collect();
+        let mut names: Vec<String> = (1..=self.spec.host_dof())
+            .map(|k| format!("q_host{k}"))
+            .collect();
         for i in 1..=self.spec.n_units() {
             names.push(format!("φ{i}"));
             names.push(format!("θ{i}"));
@@ -162,7 +164,10 @@ impl Arm {
             });
         }
         if let Some((index, value)) = q.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(KinematicsError::NonFinite { index, value: *value });
+            return Err(KinematicsError::NonFinite {
+                index,
+                value: *value,
+            });
         }
         Ok(())
     }
@@ -197,13 +202,21 @@ impl Arm {
     }
 
     /// Every named frame, base to tip, ending with the end effector.
-    pub fn frames(&self, q: &[f64], modes: &ModeString) -> Result<Vec<NamedFrame>, KinematicsError> {
+    pub fn frames(
+        &self,
+        q: &[f64],
+        modes: &ModeString,
+    ) -> Result<Vec<NamedFrame>, KinematicsError> {
         self.check(q, modes)?;
         struct Frames(Vec<NamedFrame>);
         impl Visit for Frames {
             const GEOMETRY: bool = true;
             fn frame(&mut self, unit: usize, name: FrameName, pose: &Pose) {
-                self.0.push(NamedFrame { unit, name, pose: *pose });
+                self.0.push(NamedFrame {
+                    unit,
+                    name,
+                    pose: *pose,
+                });
             }
         }
         let mut v = Frames(Vec::with_capacity(8 * self.spec.n_units() + 8));

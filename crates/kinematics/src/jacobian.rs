@@ -36,7 +36,11 @@ pub fn manipulability_of(jjt: &Matrix3<f64>) -> f64 {
 impl Arm {
     /// End-effector pose and the translational Jacobian in a fixed buffer (first `dof` columns).
     #[inline]
-    pub(crate) fn jacobian_fixed(&self, q: &[f64], modes: &[Mode]) -> (Pose, SMatrix<f64, 3, MAX_DOF>) {
+    pub(crate) fn jacobian_fixed(
+        &self,
+        q: &[f64],
+        modes: &[Mode],
+    ) -> (Pose, SMatrix<f64, 3, MAX_DOF>) {
         let mut v = Axes::new();
         let pose = self.walk(q, modes, &mut v);
         let mut j = SMatrix::<f64, 3, MAX_DOF>::zeros();
@@ -51,7 +55,11 @@ impl Arm {
     }
 
     /// Translational Jacobian `∂p_ee/∂q` (3×n).
-    pub fn jacobian(&self, q: &[f64], modes: &ModeString) -> Result<Matrix3xX<f64>, KinematicsError> {
+    pub fn jacobian(
+        &self,
+        q: &[f64],
+        modes: &ModeString,
+    ) -> Result<Matrix3xX<f64>, KinematicsError> {
         self.check(q, modes)?;
         let (_, j) = self.jacobian_fixed(q, modes.modes());
         Ok(Matrix3xX::from_fn(self.dof(), |r, c| j[(r, c)]))
@@ -59,7 +67,11 @@ impl Arm {
 
     /// Geometric Jacobian (6×n): rows 0–2 linear velocity of the end effector, rows 3–5 angular
     /// velocity, both in the world frame.
-    pub fn geometric_jacobian(&self, q: &[f64], modes: &ModeString) -> Result<Matrix6xX<f64>, KinematicsError> {
+    pub fn geometric_jacobian(
+        &self,
+        q: &[f64],
+        modes: &ModeString,
+    ) -> Result<Matrix6xX<f64>, KinematicsError> {
         self.check(q, modes)?;
         let mut v = Axes::new();
         let pose = self.walk(q, modes.modes(), &mut v);

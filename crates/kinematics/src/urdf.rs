@@ -17,7 +17,9 @@ use std::fmt::Write;
 
 /// Names of the movable joints of the exported chain, in order (the URDF's q).
 pub fn joint_names(arm: &Arm, modes: &ModeString) -> Vec<String> {
-    let mut names: Vec<String> = (1..=arm.spec().host_dof()).map(|k| format!("host_joint{k}")).collect();
+    let mut names: Vec<String> = (1..=arm.spec().host_dof())
+        .map(|k| format!("host_joint{k}"))
+        .collect();
     for (i, m) in modes.modes().iter().enumerate() {
         names.push(format!("u{}_phi", i + 1));
         if *m == Mode::Bending {
@@ -85,7 +87,16 @@ impl Writer {
         }
     }
 
-    fn joint(&mut self, name: &str, kind: &str, parent: &str, child: &str, origin: &Pose, axis: Option<&str>, limit: Option<(f64, f64)>) {
+    fn joint(
+        &mut self,
+        name: &str,
+        kind: &str,
+        parent: &str,
+        child: &str,
+        origin: &Pose,
+        axis: Option<&str>,
+        limit: Option<(f64, f64)>,
+    ) {
         let _ = write!(
             self.out,
             "  <joint name=\"{name}\" type=\"{kind}\">\n    <parent link=\"{parent}\"/>\n    <child link=\"{child}\"/>\n    <origin xyz=\"{}\" rpy=\"{}\"/>\n",
@@ -142,54 +153,158 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
             };
             let link = format!("host_link{}", k + 1);
             w.link(&link, Some(&body));
-            w.joint(&format!("host_joint{}", k + 1), "revolute", &parent, &link, &origin, Some("0 0 1"), Some((h.q_min[k], h.q_max[k])));
+            w.joint(
+                &format!("host_joint{}", k + 1),
+                "revolute",
+                &parent,
+                &link,
+                &origin,
+                Some("0 0 1"),
+                Some((h.q_min[k], h.q_max[k])),
+            );
             parent = link;
             origin = fixed;
         }
         let mount = origin.then(&Pose::from_isometry(&h.mount));
         w.link("u1_base", None);
-        w.joint("host_mount", "fixed", &parent, "u1_base", &mount, None, None);
+        w.joint(
+            "host_mount",
+            "fixed",
+            &parent,
+            "u1_base",
+            &mount,
+            None,
+            None,
+        );
     } else {
         w.link("u1_base", None);
-        w.joint("base_mount", "fixed", &parent, "u1_base", &Pose::identity(), None, None);
+        w.joint(
+            "base_mount",
+            "fixed",
+            &parent,
+            "u1_base",
+            &Pose::identity(),
+            None,
+            None,
+        );
     }
     for (i, (u, mode)) in spec.units.iter().zip(modes.modes()).enumerate() {
         let n = i + 1;
         let base = format!("u{n}_base");
         if i > 0 {
             w.link(&base, None);
-            w.joint(&format!("u{n}_mount"), "fixed", &format!("u{}_end", n - 1), &base, &Pose::identity(), None, None);
+            w.joint(
+                &format!("u{n}_mount"),
+                "fixed",
+                &format!("u{}_end", n - 1),
+                &base,
+                &Pose::identity(),
+                None,
+                None,
+            );
         }
         w.link(&format!("u{n}_motor"), Some(&u.motor_body()));
-        w.joint(&format!("u{n}_phi"), "revolute", &base, &format!("u{n}_motor"), &Pose::identity(), Some("0 0 1"), Some((u.phi_min, u.phi_max)));
+        w.joint(
+            &format!("u{n}_phi"),
+            "revolute",
+            &base,
+            &format!("u{n}_motor"),
+            &Pose::identity(),
+            Some("0 0 1"),
+            Some((u.phi_min, u.phi_max)),
+        );
         let top = format!("u{n}_motor_top");
         match mode {
             Mode::Prismatic => {
                 let theta = q[spec.theta_index(i)];
                 let c = (0.5 * theta).cos();
                 w.link(&top, Some(&u.scissor_body(theta)));
-                w.joint(&format!("u{n}_motor_fix"), "fixed", &format!("u{n}_motor"), &top, &tz(u.t), None, None);
+                w.joint(
+                    &format!("u{n}_motor_fix"),
+                    "fixed",
+                    &format!("u{n}_motor"),
+                    &top,
+                    &tz(u.t),
+                    None,
+                    None,
+                );
                 w.link(&format!("u{n}_mid"), None);
-                w.joint(&format!("u{n}_mid_fix"), "fixed", &top, &format!("u{n}_mid"), &tz(u.l * c), None, None);
+                w.joint(
+                    &format!("u{n}_mid_fix"),
+                    "fixed",
+                    &top,
+                    &format!("u{n}_mid"),
+                    &tz(u.l * c),
+                    None,
+                    None,
+                );
                 w.link(&format!("u{n}_end"), None);
-                w.joint(&format!("u{n}_end_fix"), "fixed", &top, &format!("u{n}_end"), &tz(2.0 * u.l * c), None, None);
+                w.joint(
+                    &format!("u{n}_end_fix"),
+                    "fixed",
+                    &top,
+                    &format!("u{n}_end"),
+                    &tz(2.0 * u.l * c),
+                    None,
+                    None,
+                );
             }
             Mode::Bending => {
                 w.link(&top, Some(&u.lower_link_body()));
-                w.joint(&format!("u{n}_motor_fix"), "fixed", &format!("u{n}_motor"), &top, &tz(u.t), None, None);
+                w.joint(
+                    &format!("u{n}_motor_fix"),
+                    "fixed",
+                    &format!("u{n}_motor"),
+                    &top,
+                    &tz(u.t),
+                    None,
+                    None,
+                );
                 w.link(&format!("u{n}_mid"), None);
-                w.joint(&format!("u{n}_mid_fix"), "fixed", &top, &format!("u{n}_mid"), &tz(u.l), None, None);
+                w.joint(
+                    &format!("u{n}_mid_fix"),
+                    "fixed",
+                    &top,
+                    &format!("u{n}_mid"),
+                    &tz(u.l),
+                    None,
+                    None,
+                );
                 w.link(&format!("u{n}_upper"), Some(&u.upper_link_body()));
-                w.joint(&format!("u{n}_theta"), "revolute", &format!("u{n}_mid"), &format!("u{n}_upper"), &Pose::identity(), Some("0 1 0"), Some((-u.theta_max, u.theta_max)));
+                w.joint(
+                    &format!("u{n}_theta"),
+                    "revolute",
+                    &format!("u{n}_mid"),
+                    &format!("u{n}_upper"),
+                    &Pose::identity(),
+                    Some("0 1 0"),
+                    Some((-u.theta_max, u.theta_max)),
+                );
                 w.link(&format!("u{n}_end"), None);
-                w.joint(&format!("u{n}_end_fix"), "fixed", &format!("u{n}_upper"), &format!("u{n}_end"), &tz(u.l), None, None);
+                w.joint(
+                    &format!("u{n}_end_fix"),
+                    "fixed",
+                    &format!("u{n}_upper"),
+                    &format!("u{n}_end"),
+                    &tz(u.l),
+                    None,
+                    None,
+                );
             }
         }
     }
     let last = format!("u{}_end", spec.n_units());
     let payload = Body::point(spec.payload, Vector3::zeros());
     w.link("ee", Some(&payload));
-    w.joint("ee_fix", "fixed", &last, "ee", &tz(spec.tool_offset), None, None);
+    w.joint(
+        "ee_fix",
+        "fixed",
+        &last,
+        "ee",
+        &tz(spec.tool_offset),
+        None,
+        None,
+    );
     w.out.push_str("</robot>\n");
     Ok(w.out)
 }

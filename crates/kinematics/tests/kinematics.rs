@@ -53,7 +53,11 @@ fn reference_ee(spec: &ArmSpec, m: &str, q: [f64; 4]) -> Vector3<f64> {
 fn fk_matches_independent_composition_in_every_mode() {
     let arm = arm_with_tool(0.03);
     for m in ["PP", "PB", "BP", "BB"] {
-        for q in [[0.3, 0.7, -1.1, 0.4], [-2.0, 1.5, 0.5, -1.2], [1.0, 0.0, 2.5, 2.0_f64]] {
+        for q in [
+            [0.3, 0.7, -1.1, 0.4],
+            [-2.0, 1.5, 0.5, -1.2],
+            [1.0, 0.0, 2.5, 2.0_f64],
+        ] {
             let mut q = q;
             for (i, c) in m.chars().enumerate() {
                 if c == 'P' {
@@ -62,7 +66,10 @@ fn fk_matches_independent_composition_in_every_mode() {
             }
             let ours = arm.ee(&q, &modes(m)).unwrap();
             let reference = reference_ee(arm.spec(), m, q);
-            assert!((ours - reference).norm() < 1e-12, "{m} {q:?}: {ours} vs {reference}");
+            assert!(
+                (ours - reference).norm() < 1e-12,
+                "{m} {q:?}: {ours} vs {reference}"
+            );
         }
     }
 }
@@ -93,7 +100,11 @@ fn bp_fk_matches_the_paper() {
     let (phi1, th1, th2) = (0.9, -0.8, 1.3);
     let p = arm.ee(&[phi1, th1, 2.2, th2], &modes("BP")).unwrap();
     let r = u1.l + u2.t + 2.0 * u2.l * (th2 / 2.0).cos();
-    let expect = Vector3::new(r * th1.sin() * phi1.cos(), r * th1.sin() * phi1.sin(), u1.t + u1.l + r * th1.cos());
+    let expect = Vector3::new(
+        r * th1.sin() * phi1.cos(),
+        r * th1.sin() * phi1.sin(),
+        u1.t + u1.l + r * th1.cos(),
+    );
     assert!((p - expect).norm() < 1e-12);
 }
 
@@ -132,7 +143,9 @@ fn erratum3_bp_theta1_beyond_half_pi() {
     assert!(target.z < spec.units[0].t + spec.units[0].l);
     let sols = arm.ik_analytic(&target, &m, Some(0.0)).unwrap();
     assert_eq!(sols.len(), 2);
-    assert!(sols.iter().any(|s| (s.q[1] - 2.4).abs() < 1e-9 && (s.q[0] - 0.5).abs() < 1e-9));
+    assert!(sols
+        .iter()
+        .any(|s| (s.q[1] - 2.4).abs() < 1e-9 && (s.q[0] - 0.5).abs() < 1e-9));
     assert!(sols.iter().any(|s| (s.q[1] + 2.4).abs() < 1e-9));
     // The paper's arcsin form would give π − 2.4.
     let s = arm.spec();
@@ -153,7 +166,11 @@ fn erratum5_manipulability_has_three_factors() {
     let w = arm.manipulability(&q, &m).unwrap();
     assert!((w - product.sqrt()).abs() < 1e-12);
     // PP moves on a line: rank 1, w = 0.
-    assert_eq!(arm.manipulability(&[0.3, 1.0, 0.2, 0.5], &modes("PP")).unwrap(), 0.0);
+    assert_eq!(
+        arm.manipulability(&[0.3, 1.0, 0.2, 0.5], &modes("PP"))
+            .unwrap(),
+        0.0
+    );
 }
 
 #[test]
@@ -165,12 +182,21 @@ fn p_and_b_frames_agree_at_full_stretch() {
             all.push(arm.frames(&q, &modes(m)).unwrap());
         }
         for frames in &all[1..] {
-            for name in [FrameName::UnitBase, FrameName::MotorTop, FrameName::Mid, FrameName::UnitEnd, FrameName::EndEffector] {
+            for name in [
+                FrameName::UnitBase,
+                FrameName::MotorTop,
+                FrameName::Mid,
+                FrameName::UnitEnd,
+                FrameName::EndEffector,
+            ] {
                 for unit in 0..=2 {
                     let a = all[0].iter().find(|f| f.unit == unit && f.name == name);
                     let b = frames.iter().find(|f| f.unit == unit && f.name == name);
                     if let (Some(a), Some(b)) = (a, b) {
-                        assert!((a.pose.matrix() - b.pose.matrix()).norm() < 1e-12, "{name} of unit {unit}");
+                        assert!(
+                            (a.pose.matrix() - b.pose.matrix()).norm() < 1e-12,
+                            "{name} of unit {unit}"
+                        );
                     }
                 }
             }
@@ -185,14 +211,27 @@ fn side_hinges_and_segments_follow_the_rhombus() {
     let m = modes("PP");
     let frames = arm.frames(&q, &m).unwrap();
     let u1 = &arm.spec().units[0];
-    let s1 = frames.iter().find(|f| f.unit == 1 && f.name == FrameName::MotorTop).unwrap().pose.p;
-    let h = frames.iter().find(|f| f.unit == 1 && f.name == FrameName::HingePos).unwrap().pose.p;
+    let s1 = frames
+        .iter()
+        .find(|f| f.unit == 1 && f.name == FrameName::MotorTop)
+        .unwrap()
+        .pose
+        .p;
+    let h = frames
+        .iter()
+        .find(|f| f.unit == 1 && f.name == FrameName::HingePos)
+        .unwrap()
+        .pose
+        .p;
     let expect = s1 + Vector3::new(u1.l * 0.6_f64.sin(), 0.0, u1.l * 0.6_f64.cos());
     assert!((h - expect).norm() < 1e-12);
     let segs = arm.segments(&q, &m).unwrap();
     // Per P unit: motor + 4 rods; every rod is l long.
     assert_eq!(segs.len(), 10);
-    for s in segs.iter().filter(|s| s.unit == 1 && s.kind == pbt_kinematics::SegmentKind::Rod) {
+    for s in segs
+        .iter()
+        .filter(|s| s.unit == 1 && s.kind == pbt_kinematics::SegmentKind::Rod)
+    {
         assert!(((s.b - s.a).norm() - u1.l).abs() < 1e-12);
     }
 }
@@ -209,13 +248,18 @@ fn fd_jacobian(arm: &Arm, q: &[f64], m: &ModeString) -> nalgebra::Matrix3xX<f64>
 }
 
 fn mode_strategy(n: usize) -> impl Strategy<Value = String> {
-    proptest::collection::vec(prop_oneof![Just('P'), Just('B')], n).prop_map(|v| v.into_iter().collect())
+    proptest::collection::vec(prop_oneof![Just('P'), Just('B')], n)
+        .prop_map(|v| v.into_iter().collect())
 }
 
 /// q within limits for the modes.
 fn q_for(spec: &ArmSpec, m: &ModeString, u: &[f64]) -> Vec<f64> {
     let (lo, hi) = spec.joint_ranges(m);
-    lo.iter().zip(&hi).zip(u).map(|((a, b), t)| a + (b - a) * t).collect()
+    lo.iter()
+        .zip(&hi)
+        .zip(u)
+        .map(|((a, b), t)| a + (b - a) * t)
+        .collect()
 }
 
 proptest! {
@@ -289,16 +333,24 @@ fn unreachable_targets_say_why() {
         assert!(e.to_string().contains("out of reach"), "{e}");
     }
     let off = Vector3::new(0.1, 0.0, 0.4);
-    assert!(matches!(arm.ik_analytic(&off, &modes("PP"), None), Err(IkError::OffAxis { .. })));
+    assert!(matches!(
+        arm.ik_analytic(&off, &modes("PP"), None),
+        Err(IkError::OffAxis { .. })
+    ));
     // Below the base: BP would need θ1 beyond θmax = 2.0.
     let below = Vector3::new(0.05, 0.0, -0.1);
     let e = arm.ik_analytic(&below, &modes("BP"), None).unwrap_err();
     assert!(matches!(e, IkError::JointLimit { .. }), "{e}");
     assert!(e.to_string().contains("below"), "{e}");
-    let e = arm.ik_numeric(&far, &modes("BB"), &NumericIkOptions::default()).unwrap_err();
+    let e = arm
+        .ik_numeric(&far, &modes("BB"), &NumericIkOptions::default())
+        .unwrap_err();
     assert!(matches!(e, IkError::NotConverged { .. }), "{e}");
     let nan = Vector3::new(f64::NAN, 0.0, 0.0);
-    assert!(matches!(arm.ik_analytic(&nan, &modes("BB"), None), Err(IkError::NonFiniteTarget(_))));
+    assert!(matches!(
+        arm.ik_analytic(&nan, &modes("BB"), None),
+        Err(IkError::NonFiniteTarget(_))
+    ));
 }
 
 #[test]
@@ -315,20 +367,34 @@ fn on_axis_targets() {
         let sols = arm.ik_analytic(&target, &modes(mm), None).unwrap();
         assert!(!sols.is_empty(), "{mm}");
         for s in &sols {
-            assert!((arm.ee(&s.q, &modes(mm)).unwrap() - target).norm() < 1e-9, "{mm}");
+            assert!(
+                (arm.ee(&s.q, &modes(mm)).unwrap() - target).norm() < 1e-9,
+                "{mm}"
+            );
         }
     }
 }
 
 #[test]
 fn any_mode_search_orders_by_manipulability() {
-    let spec = ArmSpec::from_units("t", vec![UnitSpec::from_size(Size::Large), UnitSpec::from_size(Size::Medium), UnitSpec::from_size(Size::Small)]);
+    let spec = ArmSpec::from_units(
+        "t",
+        vec![
+            UnitSpec::from_size(Size::Large),
+            UnitSpec::from_size(Size::Medium),
+            UnitSpec::from_size(Size::Small),
+        ],
+    );
     let arm = Arm::new(&spec);
     let m = modes("BPB");
     let target = arm.ee(&[0.2, 0.5, 0.3, 0.8, -0.4, 0.6], &m).unwrap();
-    let sols = arm.ik(&target, None, None, &NumericIkOptions::default()).unwrap();
+    let sols = arm
+        .ik(&target, None, None, &NumericIkOptions::default())
+        .unwrap();
     assert!(sols.iter().any(|s| s.modes == m));
-    assert!(sols.windows(2).all(|w| w[0].manipulability >= w[1].manipulability));
+    assert!(sols
+        .windows(2)
+        .all(|w| w[0].manipulability >= w[1].manipulability));
     for s in &sols {
         assert!((arm.ee(&s.q, &s.modes).unwrap() - target).norm() <= 1e-6);
     }
@@ -343,13 +409,19 @@ fn host_arm_ur5_dh_home_pose() {
     let arm = Arm::new(&spec);
     let m = modes("B");
     let frames = arm.frames(&[0.0; 8], &m).unwrap();
-    let flange = frames.iter().find(|f| f.name == FrameName::Host(6)).unwrap().pose;
+    let flange = frames
+        .iter()
+        .find(|f| f.name == FrameName::Host(6))
+        .unwrap()
+        .pose;
     assert!((flange.p - Vector3::new(-0.81725, -0.19145, 0.089159 - 0.09465)).norm() < 1e-12);
     // The wrist points along the flange's z, which at home is −y of the base.
     let ee = arm.ee(&[0.0; 8], &m).unwrap();
     let u = &spec.units[0];
     assert!((ee - (flange.p - Vector3::y() * (u.t + 2.0 * u.l))).norm() < 1e-12);
-    let j = arm.jacobian(&[0.1, -1.0, 1.2, 0.3, 0.4, 0.5, 0.6, 0.7], &m).unwrap();
+    let j = arm
+        .jacobian(&[0.1, -1.0, 1.2, 0.3, 0.4, 0.5, 0.6, 0.7], &m)
+        .unwrap();
     let fd = fd_jacobian(&arm, &[0.1, -1.0, 1.2, 0.3, 0.4, 0.5, 0.6, 0.7], &m);
     assert!((j - fd).amax() < 1e-7);
 }
@@ -359,7 +431,9 @@ fn bad_inputs_are_typed_errors() {
     let arm = arm2();
     assert!(arm.ee(&[0.0; 3], &modes("PP")).is_err());
     assert!(arm.ee(&[0.0; 4], &modes("PPP")).is_err());
-    let e = arm.ee(&[0.0, f64::NAN, 0.0, 0.0], &modes("PP")).unwrap_err();
+    let e = arm
+        .ee(&[0.0, f64::NAN, 0.0, 0.0], &modes("PP"))
+        .unwrap_err();
     assert!(e.to_string().contains("q[1]"));
     let e = arm.ee(&[0.0; 5], &modes("PP")).unwrap_err().to_string();
     assert!(e.contains("[φ1, θ1, φ2, θ2]"), "{e}");

@@ -66,10 +66,16 @@ fn check_against_pinocchio(tag: &str, arm: &Arm, cases: &[(&str, Vec<f64>)]) {
         let text = urdf::export(arm, &modes, q).unwrap();
         let doc = roxmltree::Document::parse(&text).expect("URDF is well-formed XML");
         let links = doc.descendants().filter(|n| n.has_tag_name("link")).count();
-        let joints = doc.descendants().filter(|n| n.has_tag_name("joint")).count();
+        let joints = doc
+            .descendants()
+            .filter(|n| n.has_tag_name("joint"))
+            .count();
         assert_eq!(links, joints + 1, "a tree has one link more than joints");
         let path = temp_file(&format!("{tag}-{k}.urdf"), &text);
-        let q_urdf: Vec<f64> = urdf::joint_indices(arm, &modes).iter().map(|&i| q[i]).collect();
+        let q_urdf: Vec<f64> = urdf::joint_indices(arm, &modes)
+            .iter()
+            .map(|&i| q[i])
+            .collect();
         let frames = arm.frames(q, &modes).unwrap();
         let named: Vec<(String, nalgebra::Matrix4<f64>)> = frames
             .iter()
@@ -77,7 +83,8 @@ fn check_against_pinocchio(tag: &str, arm: &Arm, cases: &[(&str, Vec<f64>)]) {
             .collect();
         let names: Vec<&str> = named.iter().map(|(n, _)| n.as_str()).collect();
         requests.push(
-            serde_json::json!({"cmd": "fk", "urdf": path, "q": q_urdf, "frames": names}).to_string(),
+            serde_json::json!({"cmd": "fk", "urdf": path, "q": q_urdf, "frames": names})
+                .to_string(),
         );
         expected.push((m.to_string(), named, urdf::joint_names(arm, &modes)));
     }
@@ -92,7 +99,11 @@ fn check_against_pinocchio(tag: &str, arm: &Arm, cases: &[(&str, Vec<f64>)]) {
             for r in 0..4 {
                 for c in 0..4 {
                     let v = theirs[r][c].as_f64().unwrap();
-                    assert!((v - ours[(r, c)]).abs() < 1e-9, "{m} {name}[{r}][{c}]: pinocchio {v} vs ours {}", ours[(r, c)]);
+                    assert!(
+                        (v - ours[(r, c)]).abs() < 1e-9,
+                        "{m} {name}[{r}][{c}]: pinocchio {v} vs ours {}",
+                        ours[(r, c)]
+                    );
                 }
             }
         }

@@ -207,9 +207,7 @@ fn field_from_message(message: &str) -> Option<String> {
 fn key_before(text: &str, offset: usize) -> Option<String> {
     let head = text.get(..offset.min(text.len()))?;
     let eq = head.rfind('=')?;
-    let key_start = head[..eq]
-        .rfind(['\n', '{', ','])
-        .map_or(0, |i| i + 1);
+    let key_start = head[..eq].rfind(['\n', '{', ',']).map_or(0, |i| i + 1);
     let key = head[key_start..eq].trim();
     let ok = !key.is_empty()
         && key
@@ -284,26 +282,42 @@ impl Builder<'_> {
         }
         let n = spec.units.len();
         if let Some(name) = raw.name {
-            if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+            if name.is_empty()
+                || !name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+            {
                 return Err(self.invalid(
                     None,
                     None,
                     "name",
-                    format!("{name:?}: use letters, digits, '_' or '-' (it becomes an IPC namespace)"),
+                    format!(
+                        "{name:?}: use letters, digits, '_' or '-' (it becomes an IPC namespace)"
+                    ),
                 ));
             }
         }
         if let Some(t) = raw.tool_offset {
             let v = *t.get_ref();
             if !v.is_finite() {
-                return Err(self.invalid(Some(t.span()), None, "tool_offset", format!("must be finite, got {v}")));
+                return Err(self.invalid(
+                    Some(t.span()),
+                    None,
+                    "tool_offset",
+                    format!("must be finite, got {v}"),
+                ));
             }
             spec.tool_offset = v;
         }
         if let Some(p) = raw.payload {
             let v = *p.get_ref();
             if !(v.is_finite() && v >= 0.0) {
-                return Err(self.invalid(Some(p.span()), None, "payload", format!("must be ≥ 0 kg, got {v}")));
+                return Err(self.invalid(
+                    Some(p.span()),
+                    None,
+                    "payload",
+                    format!("must be ≥ 0 kg, got {v}"),
+                ));
             }
             spec.payload = v;
         }
@@ -322,7 +336,11 @@ impl Builder<'_> {
                         Some(m.span()),
                         None,
                         "modes",
-                        format!("{:?} has {} letters but the arm has {n} units", m.get_ref(), parsed.len()),
+                        format!(
+                            "{:?} has {} letters but the arm has {n} units",
+                            m.get_ref(),
+                            parsed.len()
+                        ),
                     ));
                 }
                 parsed
@@ -388,15 +406,22 @@ impl Builder<'_> {
             index: i + 1,
             size: r.size.map(Size::name),
         };
-        let err = |field: &str, reason: String| self.invalid(Some(span.clone()), Some(label.clone()), field, reason);
+        let err = |field: &str, reason: String| {
+            self.invalid(Some(span.clone()), Some(label.clone()), field, reason)
+        };
         let mut u = match r.size {
             Some(s) => UnitSpec::from_size(s),
             None => {
-                let missing: Vec<&str> = [("l", r.l), ("t", r.t), ("mass", r.mass), ("radius", r.radius)]
-                    .iter()
-                    .filter(|(_, v)| v.is_none())
-                    .map(|(k, _)| *k)
-                    .collect();
+                let missing: Vec<&str> = [
+                    ("l", r.l),
+                    ("t", r.t),
+                    ("mass", r.mass),
+                    ("radius", r.radius),
+                ]
+                .iter()
+                .filter(|(_, v)| v.is_none())
+                .map(|(k, _)| *k)
+                .collect();
                 if !missing.is_empty() {
                     return Err(err(
                         "size",
@@ -416,7 +441,10 @@ impl Builder<'_> {
                 if let Some(v) = r.$field {
                     let check: fn(f64) -> bool = $check;
                     if !(v.is_finite() && check(v)) {
-                        return Err(err(stringify!($field), format!("{} {}, got {v}", stringify!($field), $what)));
+                        return Err(err(
+                            stringify!($field),
+                            format!("{} {}, got {v}", stringify!($field), $what),
+                        ));
                     }
                     u.$field = v;
                 }
@@ -432,8 +460,16 @@ impl Builder<'_> {
         set!(fold_max, |v| v > 0.0 && v <= PI, "must be in (0, π] rad");
         set!(phi_min, |_| true, "must be finite");
         set!(phi_max, |_| true, "must be finite");
-        set!(phi_rate_max, |v| v > 0.0, "must be a positive speed [rad/s]");
-        set!(theta_rate_max, |v| v > 0.0, "must be a positive speed [rad/s]");
+        set!(
+            phi_rate_max,
+            |v| v > 0.0,
+            "must be a positive speed [rad/s]"
+        );
+        set!(
+            theta_rate_max,
+            |v| v > 0.0,
+            "must be a positive speed [rad/s]"
+        );
         if let Some(p) = r.payload {
             if !(p.is_finite() && p >= 0.0) {
                 return Err(err("payload", format!("payload must be ≥ 0 [kg], got {p}")));
@@ -453,7 +489,10 @@ impl Builder<'_> {
         if u.phi_min >= u.phi_max {
             return Err(err(
                 "phi_min",
-                format!("phi_min ({}) must be below phi_max ({})", u.phi_min, u.phi_max),
+                format!(
+                    "phi_min ({}) must be below phi_max ({})",
+                    u.phi_min, u.phi_max
+                ),
             ));
         }
         if let Some(m) = r.motors {
@@ -470,14 +509,24 @@ impl Builder<'_> {
                     format!(
                         "unknown motor model {:?}; known: {} (add it under [motor_specs])",
                         m.model,
-                        spec.motor_specs.keys().cloned().collect::<Vec<_>>().join(", ")
+                        spec.motor_specs
+                            .keys()
+                            .cloned()
+                            .collect::<Vec<_>>()
+                            .join(", ")
                     ),
                 ));
             }
         }
-        for (field, list) in [("motors.linear", &u.motors.linear), ("motors.bending", &u.motors.bending)] {
+        for (field, list) in [
+            ("motors.linear", &u.motors.linear),
+            ("motors.bending", &u.motors.bending),
+        ] {
             if list.is_empty() || list.len() > 2 {
-                return Err(err(field, format!("a drive has 1 or 2 motors, got {}", list.len())));
+                return Err(err(
+                    field,
+                    format!("a drive has 1 or 2 motors, got {}", list.len()),
+                ));
             }
         }
         let driver = r.driver.as_ref().or(default_driver);
@@ -487,7 +536,10 @@ impl Builder<'_> {
                 config: d.config.clone(),
             };
             if u.driver.plugin.is_empty() {
-                return Err(err("driver.plugin", "must name a plugin (e.g. \"sim\")".to_string()));
+                return Err(err(
+                    "driver.plugin",
+                    "must name a plugin (e.g. \"sim\")".to_string(),
+                ));
             }
         }
         Ok(u)
@@ -503,9 +555,24 @@ impl Builder<'_> {
             ));
         }
         let mut host = HostArm::ur5();
-        let all = [h.d, h.a, h.alpha, h.masses, h.q_min, h.q_max, h.mount.as_ref().map(|m| [m.xyz[0], m.xyz[1], m.xyz[2], m.rpy[0], m.rpy[1], m.rpy[2]])];
+        let all = [
+            h.d,
+            h.a,
+            h.alpha,
+            h.masses,
+            h.q_min,
+            h.q_max,
+            h.mount
+                .as_ref()
+                .map(|m| [m.xyz[0], m.xyz[1], m.xyz[2], m.rpy[0], m.rpy[1], m.rpy[2]]),
+        ];
         if all.iter().flatten().flatten().any(|v| !v.is_finite()) {
-            return Err(self.invalid(Some(span), None, "host", "every value must be finite".to_string()));
+            return Err(self.invalid(
+                Some(span),
+                None,
+                "host",
+                "every value must be finite".to_string(),
+            ));
         }
         if let Some(v) = h.d {
             host.dh.d = v;
@@ -518,7 +585,12 @@ impl Builder<'_> {
         }
         if let Some(v) = h.masses {
             if v.iter().any(|m| *m < 0.0) {
-                return Err(self.invalid(Some(span), None, "host.masses", "masses must be ≥ 0 kg".to_string()));
+                return Err(self.invalid(
+                    Some(span),
+                    None,
+                    "host.masses",
+                    "masses must be ≥ 0 kg".to_string(),
+                ));
             }
             host.masses = v;
         }
@@ -529,7 +601,12 @@ impl Builder<'_> {
             host.q_max = v;
         }
         if host.q_min.iter().zip(&host.q_max).any(|(a, b)| a >= b) {
-            return Err(self.invalid(Some(span), None, "host.q_min", "every q_min must be below its q_max".to_string()));
+            return Err(self.invalid(
+                Some(span),
+                None,
+                "host.q_min",
+                "every q_min must be below its q_max".to_string(),
+            ));
         }
         if let Some(m) = h.mount {
             host.mount = isometry_xyz_rpy(m.xyz, m.rpy);
@@ -537,7 +614,11 @@ impl Builder<'_> {
         Ok(host)
     }
 
-    fn check_motor_ids(&self, spec: &ArmSpec, span: std::ops::Range<usize>) -> Result<(), ConfigError> {
+    fn check_motor_ids(
+        &self,
+        spec: &ArmSpec,
+        span: std::ops::Range<usize>,
+    ) -> Result<(), ConfigError> {
         let mut seen: HashMap<(String, u16), usize> = HashMap::new();
         for (i, u) in spec.units.iter().enumerate() {
             let motors = std::iter::once(&u.motors.base)
@@ -553,7 +634,9 @@ impl Builder<'_> {
                                 size: u.size.map(Size::name),
                             }),
                             "motors.id",
-                            format!("ID {id} on bus {bus:?} is already used by a motor of unit {first}"),
+                            format!(
+                                "ID {id} on bus {bus:?} is already used by a motor of unit {first}"
+                            ),
                         ));
                     }
                 }
@@ -578,7 +661,10 @@ fn merge_motors(base: &UnitMotors, m: RawMotors) -> UnitMotors {
             .collect(),
     };
     UnitMotors {
-        base: m.base.as_ref().map_or_else(|| base.base.clone(), |r| one(&base.base, r)),
+        base: m
+            .base
+            .as_ref()
+            .map_or_else(|| base.base.clone(), |r| one(&base.base, r)),
         linear: list(&base.linear, m.linear),
         bending: list(&base.bending, m.bending),
     }
@@ -594,7 +680,11 @@ mod tests {
 
     #[test]
     fn one_line_per_unit() {
-        let arm = parse("units = [{ size = \"large\" }, { size = \"medium\" }]", "a.toml").unwrap();
+        let arm = parse(
+            "units = [{ size = \"large\" }, { size = \"medium\" }]",
+            "a.toml",
+        )
+        .unwrap();
         assert_eq!(arm.n_units(), 2);
         assert_eq!(arm.units[0].l, 0.16);
         assert_eq!(arm.units[1].l, 0.10);
@@ -619,7 +709,10 @@ mod tests {
     #[test]
     fn semantic_errors_name_unit_and_field() {
         let e = err("units = [\n{ size = \"large\" },\n{ size = \"medium\", theta_max = 3.5 },\n]");
-        assert!(e.starts_with("arm.toml:3: unit 2 (medium): field `theta_max`"), "{e}");
+        assert!(
+            e.starts_with("arm.toml:3: unit 2 (medium): field `theta_max`"),
+            "{e}"
+        );
         let e = err("units = [{ size = \"large\", l = -0.1 }]");
         assert!(e.contains("unit 1 (large): field `l`"), "{e}");
         let e = err("units = [{ size = \"large\" }]\nmodes = \"PB\"");
@@ -638,7 +731,10 @@ units = [
   { size = "medium", motors = { base = { bus = "can0", id = 1 } } },
 ]"#;
         let e = err(text);
-        assert!(e.contains("unit 2 (medium)") && e.contains("ID 1 on bus \"can0\""), "{e}");
+        assert!(
+            e.contains("unit 2 (medium)") && e.contains("ID 1 on bus \"can0\""),
+            "{e}"
+        );
         // Same ID on another bus is fine.
         let ok = text.replacen("can0", "can1", 1);
         parse(&ok, "a.toml").unwrap();
@@ -652,14 +748,24 @@ units = [
         )
         .unwrap();
         assert_eq!(arm.units[0].driver.plugin, "myactuator-can");
-        assert_eq!(arm.units[0].driver.config["interface"].as_str(), Some("can0"));
+        assert_eq!(
+            arm.units[0].driver.config["interface"].as_str(),
+            Some("can0")
+        );
         assert_eq!(arm.units[1].driver.config["seed"].as_integer(), Some(7));
-        assert!(arm.units[0].driver.config_text().contains("interface = \"can0\""));
+        assert!(arm.units[0]
+            .driver
+            .config_text()
+            .contains("interface = \"can0\""));
     }
 
     #[test]
     fn host_arm_adds_six_joints() {
-        let arm = parse("units = [{ size = \"small\" }]\n[host]\nkind = \"ur5\"\n", "a.toml").unwrap();
+        let arm = parse(
+            "units = [{ size = \"small\" }]\n[host]\nkind = \"ur5\"\n",
+            "a.toml",
+        )
+        .unwrap();
         assert_eq!(arm.dof(), 8);
         assert_eq!(arm.phi_index(0), 6);
         let e = err("units = [{ size = \"small\" }]\n[host]\nkind = \"kuka\"\n");

@@ -38,7 +38,13 @@ impl Body {
     }
 
     /// Solid cylinder of `mass`, `length`, `radius`, whose axis runs from `from` along unit `dir`.
-    pub fn cylinder(mass: f64, length: f64, radius: f64, from: Vector3<f64>, dir: Vector3<f64>) -> Self {
+    pub fn cylinder(
+        mass: f64,
+        length: f64,
+        radius: f64,
+        from: Vector3<f64>,
+        dir: Vector3<f64>,
+    ) -> Self {
         let axial = 0.5 * mass * radius * radius;
         let perp = mass * (3.0 * radius * radius + length * length) / 12.0;
         // I = perp·1 + (axial − perp)·d dᵀ
@@ -56,7 +62,10 @@ impl Body {
         if mass <= 0.0 {
             return Body::zero();
         }
-        let com = bodies.iter().fold(Vector3::zeros(), |acc, b| acc + b.com * b.mass) / mass;
+        let com = bodies
+            .iter()
+            .fold(Vector3::zeros(), |acc, b| acc + b.com * b.mass)
+            / mass;
         let inertia = bodies.iter().fold(Matrix3::zeros(), |acc, b| {
             let d = b.com - com;
             acc + b.inertia + (Matrix3::identity() * d.dot(&d) - d * d.transpose()) * b.mass
@@ -68,17 +77,35 @@ impl Body {
 impl UnitSpec {
     /// Base motor in the frame after Rz(φ), origin at `unit_base`: COM at t/2.
     pub fn motor_body(&self) -> Body {
-        Body::cylinder(self.motor_mass(), self.t, self.radius, Vector3::zeros(), Vector3::z())
+        Body::cylinder(
+            self.motor_mass(),
+            self.t,
+            self.radius,
+            Vector3::zeros(),
+            Vector3::z(),
+        )
     }
 
     /// Lower half-link (B mode) in the `motor_top` frame: COM at l/2.
     pub fn lower_link_body(&self) -> Body {
-        Body::cylinder(self.lower_mass(), self.l, self.radius, Vector3::zeros(), Vector3::z())
+        Body::cylinder(
+            self.lower_mass(),
+            self.l,
+            self.radius,
+            Vector3::zeros(),
+            Vector3::z(),
+        )
     }
 
     /// Upper half-link (B mode) in the frame after the bending joint, origin at `mid`: COM at l/2.
     pub fn upper_link_body(&self) -> Body {
-        Body::cylinder(self.upper_mass(), self.l, self.radius, Vector3::zeros(), Vector3::z())
+        Body::cylinder(
+            self.upper_mass(),
+            self.l,
+            self.radius,
+            Vector3::zeros(),
+            Vector3::z(),
+        )
     }
 
     /// The four scissor rods at opening θ (P mode), in the `motor_top` frame.
@@ -87,12 +114,21 @@ impl UnitSpec {
         let (l, r) = (self.l, self.radius);
         let lower = 0.5 * self.lower_mass();
         let upper = 0.5 * self.upper_mass();
-        let rod = |m: f64, from: Vector3<f64>, dir: Vector3<f64>| Body::cylinder(m, l, r, from, dir);
+        let rod =
+            |m: f64, from: Vector3<f64>, dir: Vector3<f64>| Body::cylinder(m, l, r, from, dir);
         [
             rod(lower, Vector3::zeros(), Vector3::new(s, 0.0, c)),
             rod(lower, Vector3::zeros(), Vector3::new(-s, 0.0, c)),
-            rod(upper, Vector3::new(l * s, 0.0, l * c), Vector3::new(-s, 0.0, c)),
-            rod(upper, Vector3::new(-l * s, 0.0, l * c), Vector3::new(s, 0.0, c)),
+            rod(
+                upper,
+                Vector3::new(l * s, 0.0, l * c),
+                Vector3::new(-s, 0.0, c),
+            ),
+            rod(
+                upper,
+                Vector3::new(-l * s, 0.0, l * c),
+                Vector3::new(s, 0.0, c),
+            ),
         ]
     }
 

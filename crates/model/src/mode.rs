@@ -136,10 +136,9 @@ impl ModeString {
 
     /// Bit `i` set when unit `i` bends; the wire form used in messages.
     pub fn to_bits(&self) -> u8 {
-        self.modes()
-            .iter()
-            .enumerate()
-            .fold(0u8, |acc, (i, m)| acc | (u8::from(*m == Mode::Bending) << i))
+        self.modes().iter().enumerate().fold(0u8, |acc, (i, m)| {
+            acc | (u8::from(*m == Mode::Bending) << i)
+        })
     }
 
     /// Inverse of [`ModeString::to_bits`] for `n` units.
@@ -232,7 +231,10 @@ mod tests {
                 position: 2
             }
         );
-        assert_eq!("".parse::<ModeString>().unwrap_err(), ModeStringError::Empty);
+        assert_eq!(
+            "".parse::<ModeString>().unwrap_err(),
+            ModeStringError::Empty
+        );
         assert!(matches!(
             "PPPPPPPPP".parse::<ModeString>(),
             Err(ModeStringError::TooLong { len: 9, .. })
@@ -241,7 +243,10 @@ mod tests {
 
     #[test]
     fn enumerates_all_strings() {
-        let all: Vec<String> = ModeString::enumerate(2).iter().map(|m| m.to_string()).collect();
+        let all: Vec<String> = ModeString::enumerate(2)
+            .iter()
+            .map(|m| m.to_string())
+            .collect();
         assert_eq!(all, ["PP", "PB", "BP", "BB"]);
         assert_eq!(ModeString::enumerate(3).len(), 8);
     }

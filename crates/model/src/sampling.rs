@@ -58,6 +58,8 @@ mod tests {
         let a = sample_configurations(&[-1.0, 0.0], &[1.0, 3.0], 100, 42);
         let b = sample_configurations(&[-1.0, 0.0], &[1.0, 3.0], 100, 42);
         assert_eq!(a, b);
-        assert!(a.iter().all(|q| (-1.0..1.0).contains(&q[0]) && (0.0..3.0).contains(&q[1])));
+        assert!(a
+            .iter()
+            .all(|q| (-1.0..1.0).contains(&q[0]) && (0.0..3.0).contains(&q[1])));
     }
 }

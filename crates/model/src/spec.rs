@@ -237,7 +237,10 @@ impl ArmSpec {
     pub fn demo_two_units() -> Self {
         Self::from_units(
             "two_module_arm",
-            vec![UnitSpec::from_size(Size::Large), UnitSpec::from_size(Size::Medium)],
+            vec![
+                UnitSpec::from_size(Size::Large),
+                UnitSpec::from_size(Size::Medium),
+            ],
         )
     }
 

@@ -40,7 +40,11 @@ impl Arm {
         if spec.n_units() != 2 || spec.host.is_some() {
             return Err(IkError::NoClosedForm {
                 units: spec.n_units(),
-                host: if spec.host.is_some() { " on a host arm" } else { "" },
+                host: if spec.host.is_some() {
+                    " on a host arm"
+                } else {
+                    ""
+                },
             });
         }
         self.check(&[0.0; 4], modes)?;
@@ -75,7 +79,13 @@ impl Arm {
     }
 }
 
-fn pp(u1: &UnitSpec, u2: &UnitSpec, d: f64, p: &Vector3<f64>, free: Option<f64>) -> Result<Vec<[f64; 4]>, IkError> {
+fn pp(
+    u1: &UnitSpec,
+    u2: &UnitSpec,
+    d: f64,
+    p: &Vector3<f64>,
+    free: Option<f64>,
+) -> Result<Vec<[f64; 4]>, IkError> {
     let rho = p.x.hypot(p.y);
     if rho > EPS {
         return Err(IkError::OffAxis { radial_m: rho });
@@ -113,13 +123,20 @@ fn pp(u1: &UnitSpec, u2: &UnitSpec, d: f64, p: &Vector3<f64>, free: Option<f64>)
                 return Err(IkError::FreeAngle {
                     name: "θ1",
                     value: theta1,
-                    reason: format!("unit 2 would need cos(θ2/2) = {c2:.4}, outside [{:.4}, 1]", c_min(u2)),
+                    reason: format!(
+                        "unit 2 would need cos(θ2/2) = {c2:.4}, outside [{:.4}, 1]",
+                        c_min(u2)
+                    ),
                 });
             }
             (c1, c2)
         }
         None => {
-            let lambda = if lmax > lmin { ((len - lmin) / (lmax - lmin)).clamp(0.0, 1.0) } else { 1.0 };
+            let lambda = if lmax > lmin {
+                ((len - lmin) / (lmax - lmin)).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
             (
                 c_min(u1) + lambda * (1.0 - c_min(u1)),
                 c_min(u2) + lambda * (1.0 - c_min(u2)),
@@ -129,7 +146,13 @@ fn pp(u1: &UnitSpec, u2: &UnitSpec, d: f64, p: &Vector3<f64>, free: Option<f64>)
     Ok(vec![[0.0, theta_of(c1), 0.0, theta_of(c2)]])
 }
 
-fn pb(u1: &UnitSpec, u2: &UnitSpec, d: f64, p: &Vector3<f64>, phi1: f64) -> Result<Vec<[f64; 4]>, IkError> {
+fn pb(
+    u1: &UnitSpec,
+    u2: &UnitSpec,
+    d: f64,
+    p: &Vector3<f64>,
+    phi1: f64,
+) -> Result<Vec<[f64; 4]>, IkError> {
     let l2 = u2.l + d;
     if l2 <= 0.0 {
         return Err(IkError::NoClosedForm { units: 2, host: "" });
@@ -192,7 +215,13 @@ fn pb(u1: &UnitSpec, u2: &UnitSpec, d: f64, p: &Vector3<f64>, phi1: f64) -> Resu
     })
 }
 
-fn bp(u1: &UnitSpec, u2: &UnitSpec, d: f64, p: &Vector3<f64>, phi2: f64) -> Result<Vec<[f64; 4]>, IkError> {
+fn bp(
+    u1: &UnitSpec,
+    u2: &UnitSpec,
+    d: f64,
+    p: &Vector3<f64>,
+    phi2: f64,
+) -> Result<Vec<[f64; 4]>, IkError> {
     let w = Vector3::new(p.x, p.y, p.z - u1.t - u1.l);
     let dist = w.norm();
     let fixed = u1.l + u2.t + d;
@@ -228,10 +257,19 @@ fn bp(u1: &UnitSpec, u2: &UnitSpec, d: f64, p: &Vector3<f64>, phi2: f64) -> Resu
     }
     let phi1 = p.y.atan2(p.x);
     let theta2 = theta_of(c2);
-    Ok(vec![[phi1, theta1, phi2, theta2], [phi1 + PI, -theta1, phi2, theta2]])
+    Ok(vec![
+        [phi1, theta1, phi2, theta2],
+        [phi1 + PI, -theta1, phi2, theta2],
+    ])
 }
 
-fn bb(u1: &UnitSpec, u2: &UnitSpec, d: f64, p: &Vector3<f64>, phi2: f64) -> Result<Vec<[f64; 4]>, IkError> {
+fn bb(
+    u1: &UnitSpec,
+    u2: &UnitSpec,
+    d: f64,
+    p: &Vector3<f64>,
+    phi2: f64,
+) -> Result<Vec<[f64; 4]>, IkError> {
     let w = Vector3::new(p.x, p.y, p.z - u1.t - u1.l);
     let dist = w.norm();
     let a = u1.l + u2.t + u2.l;
@@ -282,7 +320,8 @@ fn bb(u1: &UnitSpec, u2: &UnitSpec, d: f64, p: &Vector3<f64>, phi2: f64) -> Resu
         for theta1 in [base - psi, -base - psi] {
             let theta1 = crate::wrap_angle(theta1);
             if theta1.abs() > u1.theta_max + EPS {
-                needed_theta1 = Some(needed_theta1.map_or(theta1.abs(), |n: f64| n.min(theta1.abs())));
+                needed_theta1 =
+                    Some(needed_theta1.map_or(theta1.abs(), |n: f64| n.min(theta1.abs())));
                 continue;
             }
             let (s1, c1) = theta1.sin_cos();

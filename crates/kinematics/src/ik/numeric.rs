@@ -77,7 +77,8 @@ impl Arm {
         for k in 0..n {
             lim.lo[k] = lo_v[k];
             lim.hi[k] = hi_v[k];
-            lim.wrap[k] = hi_v[k] - lo_v[k] >= 2.0 * PI - 1e-9 && hi_v[k] - lo_v[k] <= 2.0 * PI + 1e-9;
+            lim.wrap[k] =
+                hi_v[k] - lo_v[k] >= 2.0 * PI - 1e-9 && hi_v[k] - lo_v[k] <= 2.0 * PI + 1e-9;
         }
         let mut rng = SplitMix64::new(options.seed);
         let mut best = f64::INFINITY;
@@ -117,14 +118,22 @@ impl Arm {
     }
 
     /// Every mode string that reaches `target`, each with one solution, best manipulability first.
-    pub fn ik_any(&self, target: &Vector3<f64>, options: &NumericIkOptions) -> Result<Vec<IkSolution>, IkError> {
+    pub fn ik_any(
+        &self,
+        target: &Vector3<f64>,
+        options: &NumericIkOptions,
+    ) -> Result<Vec<IkSolution>, IkError> {
         let mut out = Vec::new();
         let mut best = f64::INFINITY;
         let mut attempts = 0;
         for modes in ModeString::enumerate(self.spec().n_units()) {
             match self.ik_numeric(target, &modes, options) {
                 Ok(s) => out.push(s),
-                Err(IkError::NotConverged { best_m, attempts: a, .. }) => {
+                Err(IkError::NotConverged {
+                    best_m,
+                    attempts: a,
+                    ..
+                }) => {
                     best = best.min(best_m);
                     attempts += a;
                 }
