@@ -1,0 +1,8 @@
+//! MyActuator X-series driver over CAN, for PBT modules.
+#![deny(missing_docs)]
+
+pub mod clutch;
+pub mod frame;
+pub mod protocol;
+pub mod sim;
+pub mod transport;
