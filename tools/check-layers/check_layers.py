@@ -23,6 +23,7 @@ LAYERS = {
     "pbt-ipc": 2,
     "pbt-driver-sdk": 2,
     "pbt-plugin-host": 2,
+    "pbt-nodes": 3,
     "pbt-node-kinematics": 3,
     "pbt-node-dynamics": 3,
     "pbt-node-planner": 3,

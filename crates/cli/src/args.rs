@@ -23,6 +23,16 @@ pub enum Command {
     Urdf(Query),
     /// Many queries in one process: JSON lines on stdin, one JSON line out each.
     Batch(ArmArgs),
+    /// Bring up the whole arm: drivers, kinematics, dynamics, planner, logger (simulated by default).
+    Launch(crate::launch::LaunchArgs),
+    /// List the arm's services with type, publishers and subscribers.
+    Topics(crate::ipc::TopicsArgs),
+    /// Print decoded samples of a topic.
+    Echo(crate::ipc::EchoArgs),
+    /// Measure the rate and jitter of a topic.
+    Hz(crate::ipc::HzArgs),
+    /// List the arm's nodes: alive, dead, cleaned up.
+    Nodes(crate::ipc::NodesArgs),
 }
 
 #[derive(Debug, Args, Clone)]

@@ -1,7 +1,9 @@
 //! The `pbt` command: kinematics queries and URDF export on an arm config.
 
 mod args;
+mod ipc;
 mod kin;
+mod launch;
 
 use clap::Parser;
 use std::process::ExitCode;
@@ -35,5 +37,10 @@ fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
         C::Ik(a) => kin::ik(&a),
         C::Urdf(a) => kin::urdf(&a),
         C::Batch(a) => kin::batch(&a),
+        C::Launch(a) => launch::launch(&a),
+        C::Topics(a) => ipc::topics(&a),
+        C::Echo(a) => ipc::echo(&a),
+        C::Hz(a) => ipc::hz(&a),
+        C::Nodes(a) => ipc::nodes(&a),
     }
 }

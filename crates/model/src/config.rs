@@ -174,6 +174,15 @@ pub fn parse(text: &str, path: impl AsRef<Path>) -> Result<ArmSpec, ConfigError>
     Builder { text, path }.build(raw)
 }
 
+/// Deserializes config text into any serde type with the same located errors as [`parse`];
+/// for sections other crates own (the launcher's `[launch]` table).
+pub fn parse_as<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: impl AsRef<Path>,
+) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| syntax_error(text, path.as_ref(), &e))
+}
+
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let offset = offset.min(text.len());
     let before = &text[..offset];

@@ -18,7 +18,7 @@ pub mod sampling;
 mod size;
 mod spec;
 
-pub use config::{load, parse, ConfigError, UnitLabel};
+pub use config::{load, parse, parse_as, ConfigError, UnitLabel};
 pub use mode::{Mode, ModeString, ModeStringError, MAX_UNITS};
 pub use motor::{MotorRef, MotorSpec, UnitMotors};
 pub use size::{Size, SizePreset};

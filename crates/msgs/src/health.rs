@@ -199,6 +199,16 @@ impl EventKind {
     }
 }
 
+/// [`Event::code`] of an `Info` event from the executor: a trajectory started
+/// ([`Event::value`] = trajectory id).
+pub const CODE_TRAJECTORY_STARTED: u32 = 0x100;
+/// [`Event::code`]: a trajectory finished; the text has the max tracking error.
+pub const CODE_TRAJECTORY_DONE: u32 = 0x101;
+/// [`Event::code`]: a trajectory was aborted; the text says why.
+pub const CODE_TRAJECTORY_FAILED: u32 = 0x102;
+/// [`Event::code`]: the gripper closed (value 1) or opened (value 0).
+pub const CODE_GRIPPER: u32 = 0x110;
+
 /// [`Event::severity`]: informational.
 pub const SEVERITY_INFO: u8 = 0;
 /// [`Event::severity`]: needs attention.

@@ -42,8 +42,9 @@ mod text;
 
 pub use arm::{frame_index, ArmKinematics, DynamicsOutput, Pose, UnitFrame};
 pub use health::{
-    jitter_bucket, Event, EventKind, Heartbeat, NodeRunState, JITTER_BUCKETS,
-    JITTER_BUCKET_EDGES_NS, SEVERITY_CRITICAL, SEVERITY_INFO, SEVERITY_WARNING,
+    jitter_bucket, Event, EventKind, Heartbeat, NodeRunState, CODE_GRIPPER, CODE_TRAJECTORY_DONE,
+    CODE_TRAJECTORY_FAILED, CODE_TRAJECTORY_STARTED, JITTER_BUCKETS, JITTER_BUCKET_EDGES_NS,
+    SEVERITY_CRITICAL, SEVERITY_INFO, SEVERITY_WARNING,
 };
 pub use message::{monotonic_ns, split_type_name, Header, Message, TypeLayout, MESSAGE_VERSION};
 pub use module::{
