@@ -1,0 +1,10 @@
+//! The plugin conformance suite on the built shared library.
+
+#[test]
+fn template_passes_the_conformance_suite() {
+    let lib = pbt_plugin_host::built_plugin("template").unwrap_or_else(|e| panic!("{e}"));
+    let config = pbt_plugin_host::conformance::example_config("time_constant_s = 0.02");
+    pbt_plugin_host::conformance::Suite::new(&lib, &config)
+        .run()
+        .assert_passed();
+}
