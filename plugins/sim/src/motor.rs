@@ -1,0 +1,152 @@
+//! One simulated motor: its internal position/velocity/torque loops, current limit, encoder,
+//! a thermal model and optional noise.
+
+use pbt_driver_sdk::{motor_mode, MotorCommand, MotorDescription, MotorFeedback};
+
+use crate::settings::{MotorSettings, Noise};
+use crate::SplitMix64;
+
+/// Over-temperature threshold `[°C]`.
+pub const MAX_TEMPERATURE_C: f64 = 80.0;
+const AMBIENT_C: f64 = 25.0;
+
+/// A motor at its output shaft.
+#[derive(Debug, Clone)]
+pub struct MotorSim {
+    /// Torque constant `[N·m/A]`.
+    pub kt: f64,
+    /// Current limit `[A]`.
+    pub max_current_a: f64,
+    /// Position gain `[N·m/rad]`.
+    pub kp: f64,
+    /// Damping gain `[N·m·s/rad]`.
+    pub kd: f64,
+    /// Velocity-loop gain `[N·m·s/rad]`.
+    pub kv: f64,
+    /// Rotor inertia at the output `[kg·m²]`.
+    pub inertia: f64,
+    /// Viscous friction at the output `[N·m·s/rad]`.
+    pub friction: f64,
+    /// Encoder step at the output `[rad]`.
+    pub resolution_rad: f64,
+    /// Output angle `[rad]` (true).
+    pub position: f64,
+    /// Output velocity `[rad/s]` (true).
+    pub velocity: f64,
+    /// Torque applied in the last substep `[N·m]`.
+    pub torque: f64,
+    /// Temperature `[°C]`.
+    pub temperature: f64,
+    /// The setpoint it follows.
+    pub command: MotorCommand,
+    /// True when the current limit cut the torque in the last substep.
+    pub saturated: bool,
+    heat_per_a2: f64,
+    cooling_s: f64,
+}
+
+impl MotorSim {
+    /// A motor from its description and the plugin's settings.
+    pub fn new(d: &MotorDescription, s: &MotorSettings) -> Self {
+        let kt = if d.torque_constant_nm_per_a > 0.0 {
+            d.torque_constant_nm_per_a
+        } else {
+            1.0
+        };
+        let peak = if d.peak_torque_nm > 0.0 {
+            d.peak_torque_nm
+        } else {
+            10.0
+        };
+        let kp = s.kp_nm_per_rad.unwrap_or(peak / 0.05);
+        let kd = s
+            .kd_nm_s_per_rad
+            .unwrap_or(2.0 * (kp * s.rotor_inertia_kgm2).sqrt());
+        let counts = (1u64 << s.encoder_bits.min(40)) as f64 * d.gear_ratio.max(1.0);
+        // Rated current heats the winding to about 60 °C at equilibrium.
+        let rated_a = (d.rated_torque_nm / kt).max(0.1);
+        Self {
+            kt,
+            max_current_a: peak / kt,
+            kp,
+            kd,
+            kv: kd * 4.0,
+            inertia: s.rotor_inertia_kgm2,
+            friction: s.friction_nm_s_per_rad,
+            resolution_rad: std::f64::consts::TAU / counts,
+            position: 0.0,
+            velocity: 0.0,
+            torque: 0.0,
+            temperature: AMBIENT_C,
+            command: MotorCommand::default(),
+            saturated: false,
+            heat_per_a2: (60.0 - AMBIENT_C) / (rated_a * rated_a) / s.thermal_time_constant_s,
+            cooling_s: s.thermal_time_constant_s,
+        }
+    }
+
+    /// The torque the internal loops ask for now, limited by the current limit (and the
+    /// command's own torque limit).
+    pub fn loop_torque(&mut self) -> f64 {
+        let c = &self.command;
+        let ff = if c.torque_nm.is_finite() {
+            c.torque_nm
+        } else {
+            0.0
+        };
+        let v_sp = if c.velocity_rad_s.is_finite() {
+            c.velocity_rad_s
+        } else {
+            0.0
+        };
+        let raw = match c.mode {
+            motor_mode::POSITION if c.position_rad.is_finite() => {
+                let mut v_ref = v_sp;
+                let mut err = c.position_rad - self.position;
+                if c.max_velocity_rad_s > 0.0 {
+                    // Approach at no more than the speed limit.
+                    let max_err = c.max_velocity_rad_s * self.kd / self.kp.max(1e-9);
+                    err = err.clamp(-max_err.max(1e-6), max_err.max(1e-6));
+                    v_ref = v_ref.clamp(-c.max_velocity_rad_s, c.max_velocity_rad_s);
+                }
+                self.kp * err + self.kd * (v_ref - self.velocity) + ff
+            }
+            motor_mode::VELOCITY => self.kv * (v_sp - self.velocity) + ff,
+            motor_mode::TORQUE => ff,
+            _ => 0.0,
+        };
+        let mut limit = self.max_current_a * self.kt;
+        if c.max_torque_nm > 0.0 && c.max_torque_nm.is_finite() {
+            limit = limit.min(c.max_torque_nm);
+        }
+        let t = raw.clamp(-limit, limit);
+        self.saturated = (raw - t).abs() > 1e-9;
+        self.torque = t;
+        t
+    }
+
+    /// Advances the thermal model by `h` `[s]`.
+    pub fn heat(&mut self, h: f64) {
+        let i = self.torque / self.kt;
+        self.temperature +=
+            h * (self.heat_per_a2 * i * i - (self.temperature - AMBIENT_C) / self.cooling_s);
+    }
+
+    /// What the motor reports: quantized by the encoder, with noise.
+    pub fn feedback(&self, noise: &Noise, rng: &mut SplitMix64) -> MotorFeedback {
+        let q = (self.position / self.resolution_rad).round() * self.resolution_rad;
+        let mut fault_flags = 0;
+        if self.temperature > MAX_TEMPERATURE_C {
+            fault_flags |= pbt_driver_sdk::fault::OVER_TEMPERATURE;
+        }
+        MotorFeedback {
+            position_rad: q + noise.position_rad * rng.gaussian(),
+            velocity_rad_s: self.velocity + noise.velocity_rad_s * rng.gaussian(),
+            torque_nm: self.torque,
+            current_a: (self.torque / self.kt + noise.current_a * rng.gaussian()) as f32,
+            temperature_c: self.temperature as f32,
+            fault_flags,
+            enabled: u32::from(self.command.mode != motor_mode::OFF),
+        }
+    }
+}

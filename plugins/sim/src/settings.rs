@@ -1,0 +1,81 @@
+//! The sim plugin's own config table (`driver = { plugin = "sim", config = { … } }`).
+
+use serde::Deserialize;
+
+/// Sensor noise (standard deviations); all zero by default.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Noise {
+    /// Position noise `[rad]`.
+    pub position_rad: f64,
+    /// Velocity noise `[rad/s]`.
+    pub velocity_rad_s: f64,
+    /// Current noise `[A]`.
+    pub current_a: f64,
+}
+
+/// Settings shared by the motors.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotorSettings {
+    /// Position gain `[N·m/rad]`. By default, peak torque / 0.05 rad.
+    pub kp_nm_per_rad: Option<f64>,
+    /// Damping gain `[N·m·s/rad]`. By default, critical damping of the rotor.
+    pub kd_nm_s_per_rad: Option<f64>,
+    /// Rotor inertia at the output `[kg·m²]`. By default, 0.03.
+    pub rotor_inertia_kgm2: f64,
+    /// Viscous friction at the output `[N·m·s/rad]`. By default, 0.2.
+    pub friction_nm_s_per_rad: f64,
+    /// Motor-side encoder resolution `[bits per motor turn]`. By default, 14 (the output
+    /// resolution is this times the gear ratio).
+    pub encoder_bits: u32,
+    /// Thermal time constant `[s]`. By default, 600.
+    pub thermal_time_constant_s: f64,
+}
+
+impl Default for MotorSettings {
+    fn default() -> Self {
+        Self {
+            kp_nm_per_rad: None,
+            kd_nm_s_per_rad: None,
+            rotor_inertia_kgm2: 0.03,
+            friction_nm_s_per_rad: 0.2,
+            encoder_bits: 14,
+            thermal_time_constant_s: 600.0,
+        }
+    }
+}
+
+/// The whole table.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Settings {
+    /// Seed of the noise generator. By default, 0.
+    pub seed: u64,
+    /// Physics substeps per cycle. By default, 4 (4 kHz at a 1 kHz loop).
+    pub substeps: u32,
+    /// Sensor noise.
+    pub noise: Noise,
+    /// Motor model.
+    pub motor: MotorSettings,
+    /// Time the clutch takes to engage or release `[s]`. By default, 0.05.
+    pub clutch_time_s: f64,
+    /// |θ| within which the clutch can switch `[rad]`. By default, 0.02.
+    pub clutch_tolerance_rad: f64,
+    /// Viscous friction of the θ joint `[N·m·s/rad]`. By default, 0.5.
+    pub joint_friction_nm_s_per_rad: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            substeps: 4,
+            noise: Noise::default(),
+            motor: MotorSettings::default(),
+            clutch_time_s: 0.05,
+            clutch_tolerance_rad: 0.02,
+            joint_friction_nm_s_per_rad: 0.5,
+        }
+    }
+}
