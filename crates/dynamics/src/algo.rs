@@ -230,10 +230,15 @@ impl Chain {
     pub(crate) fn crba(&self, q: &[f64], out: &mut [f64]) {
         let n = self.dof;
         // Force columns F_j = I_j S_j of the joints below, moved up link by link.
-        let mut forces = [(0usize, V3::zeros(), V3::zeros()); MAX_DOF];
         let mut len = 0;
-        if !self.links.is_empty() {
-            self.crba_link(0, q, n, out, &mut forces, &mut len);
+        if self.links.is_empty() {
+            return;
+        }
+        let zero = (0usize, V3::zeros(), V3::zeros());
+        if n <= 8 {
+            self.crba_link(0, q, n, out, &mut [zero; 8], &mut len);
+        } else {
+            self.crba_link(0, q, n, out, &mut [zero; MAX_DOF], &mut len);
         }
     }
 
@@ -244,7 +249,7 @@ impl Chain {
         q: &[f64],
         n: usize,
         out: &mut [f64],
-        forces: &mut [(usize, V3, V3); MAX_DOF],
+        forces: &mut [(usize, V3, V3)],
         len: &mut usize,
     ) -> Inertia {
         let link = &self.links[k];
@@ -277,12 +282,10 @@ impl Chain {
                     *f = fp;
                 }
                 // Composite in the parent frame: R = fixed_r · R_joint.
-                let rj = joint_matrix(axis, c, s);
-                let r = match &link.fixed_r {
-                    Some(fr) => fr * rj,
-                    None => rj,
-                };
-                ic.moved_to_parent(Some(&r), p)
+                match &link.fixed_r {
+                    Some(fr) => ic.moved_to_parent(Some(&(fr * joint_matrix(axis, c, s))), p),
+                    None => shift(&rotate_inertia(&ic, axis, c, s), p),
+                }
             }
             Joint::Scissor(sc) => {
                 let (s, c) = (0.5 * q[qi]).sin_cos();
@@ -320,8 +323,8 @@ impl Chain {
                 out[qi * n + qi] = mtt;
                 forces[*len] = (qi, f, m);
                 *len += 1;
-                let mut total = ic.moved_to_parent(None, &V3::new(0.0, 0.0, zc));
-                total.add(&rigid.moved_to_parent(None, &V3::new(0.0, 0.0, zj)));
+                let mut total = shift(&ic, &V3::new(0.0, 0.0, zc));
+                total.add(&shift(&rigid, &V3::new(0.0, 0.0, zj)));
                 total
             }
         }
@@ -380,6 +383,66 @@ impl Chain {
             pot += u;
         }
         (kin, pot)
+    }
+}
+
+/// `R I Rᵀ` (and `R h`) for the joint rotation R about the axis, without a matrix product.
+#[inline(always)]
+fn rotate_inertia(b: &Inertia, axis: Axis, c: f64, s: f64) -> Inertia {
+    let a = &b.i;
+    let (a00, a01, a02, a11, a12, a22) = (
+        a[(0, 0)],
+        a[(0, 1)],
+        a[(0, 2)],
+        a[(1, 1)],
+        a[(1, 2)],
+        a[(2, 2)],
+    );
+    let (cc, ss, cs) = (c * c, s * s, c * s);
+    let (i00, i01, i02, i11, i12, i22) = match axis {
+        Axis::Z => (
+            cc * a00 - 2.0 * cs * a01 + ss * a11,
+            cs * (a00 - a11) + (cc - ss) * a01,
+            c * a02 - s * a12,
+            ss * a00 + 2.0 * cs * a01 + cc * a11,
+            s * a02 + c * a12,
+            a22,
+        ),
+        Axis::Y => (
+            cc * a00 + 2.0 * cs * a02 + ss * a22,
+            c * a01 + s * a12,
+            cs * (a22 - a00) + (cc - ss) * a02,
+            a11,
+            c * a12 - s * a01,
+            ss * a00 - 2.0 * cs * a02 + cc * a22,
+        ),
+    };
+    Inertia {
+        m: b.m,
+        h: axis.rot(c, s, &b.h),
+        i: M3::new(i00, i01, i02, i01, i11, i12, i02, i12, i22),
+    }
+}
+
+/// The inertia moved to a frame whose origin is at −p from its own (same axes).
+#[inline(always)]
+fn shift(b: &Inertia, p: &V3) -> Inertia {
+    if p.x != 0.0 || p.y != 0.0 {
+        return b.moved_to_parent(None, p);
+    }
+    let (z, h) = (p.z, &b.h);
+    let d = b.m * z * z + 2.0 * z * h.z;
+    let mut i = b.i;
+    i[(0, 0)] += d;
+    i[(1, 1)] += d;
+    i[(0, 2)] -= z * h.x;
+    i[(2, 0)] -= z * h.x;
+    i[(1, 2)] -= z * h.y;
+    i[(2, 1)] -= z * h.y;
+    Inertia {
+        m: b.m,
+        h: V3::new(h.x, h.y, h.z + b.m * z),
+        i,
     }
 }
 

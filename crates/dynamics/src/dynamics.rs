@@ -276,8 +276,24 @@ impl Dynamics {
         tau: &[f64],
         qdd: &mut [f64],
     ) -> Result<(), DynamicsError> {
+        // A stack buffer just large enough for M: clearing the largest costs as much as the solve.
+        match self.dof() {
+            0..=8 => self.forward_in::<64>(q, qd, tau, qdd),
+            9..=14 => self.forward_in::<196>(q, qd, tau, qdd),
+            _ => self.forward_in::<{ MAX_DOF * MAX_DOF }>(q, qd, tau, qdd),
+        }
+    }
+
+    #[inline(always)]
+    fn forward_in<const N: usize>(
+        &self,
+        q: &[f64],
+        qd: &[f64],
+        tau: &[f64],
+        qdd: &mut [f64],
+    ) -> Result<(), DynamicsError> {
         let n = self.dof();
-        let mut m = [0.0; MAX_DOF * MAX_DOF];
+        let mut m = [0.0; N];
         let m = &mut m[..n * n];
         self.chain.crba(q, m);
         cholesky(m, n)
