@@ -176,8 +176,9 @@ pub fn launch(a: &LaunchArgs) -> Result<ExitCode> {
         }
         None => false,
     });
+    // The runner's ports live on the launcher's node: close them before checking shared memory.
+    let report = runner.take().map(|r| r.report().clone());
     let summary = launch.shutdown(Duration::from_secs(3));
-    let report = runner.as_ref().map(|r| r.report().clone());
     print_summary(&summary, report.as_ref(), record.as_deref());
     let interrupted = matches!(result, Ok(false));
     let ok = result.is_ok()
