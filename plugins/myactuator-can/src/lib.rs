@@ -2,6 +2,8 @@
 #![deny(missing_docs)]
 
 pub mod clutch;
+pub mod config;
+pub mod driver;
 pub mod frame;
 pub mod protocol;
 pub mod sim;

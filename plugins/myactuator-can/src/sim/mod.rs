@@ -116,40 +116,120 @@ struct SimIoNode {
     silent: bool,
 }
 
+/// Frames delivered to one host endpoint: (delivery time, frame), in order.
+type Inbox = std::collections::VecDeque<(Duration, Frame)>;
+
+/// Who queued a frame for transmission.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Source {
+    Host(usize),
+    Node(u16),
+}
+
+/// A frame waiting for the bus.
+#[derive(Debug, Clone, Copy)]
+struct Tx {
+    ready: Duration,
+    seq: u64,
+    source: Source,
+    frame: Frame,
+}
+
 struct Inner {
     clock: SimClock,
     timing: BusTiming,
     motors: BTreeMap<u8, SimMotor>,
     io_nodes: BTreeMap<u16, SimIoNode>,
-    /// Frames on their way to the host: (delivery time, sequence, frame), sorted.
-    inbox: Vec<(Duration, u64, Frame)>,
+    inboxes: Vec<Option<Inbox>>,
     seq: u64,
-    tx_free: Duration,
-    rx_free: Duration,
+    /// Frames waiting for the bus; each node sends its own in order.
+    queue: Vec<Tx>,
+    /// The medium is busy until then.
+    bus_free: Duration,
     sent: Vec<(Duration, Frame)>,
     log_limit: usize,
 }
 
 impl Inner {
-    fn deliver(&mut self, ready: Duration, frame: Frame) {
-        let start = ready.max(self.rx_free);
-        let at = start + self.timing.frame_time;
-        self.rx_free = at;
+    fn enqueue(&mut self, ready: Duration, source: Source, frame: Frame) {
         self.seq += 1;
-        let key = (at, self.seq);
-        let pos = self.inbox.partition_point(|(t, s, _)| (*t, *s) < key);
-        self.inbox.insert(pos, (at, self.seq, frame));
+        self.queue.push(Tx {
+            ready,
+            seq: self.seq,
+            source,
+            frame,
+        });
     }
 
-    fn send(&mut self, frame: &Frame) {
-        let now = self.clock.now();
-        if self.sent.len() < self.log_limit {
-            self.sent.push((now, *frame));
+    /// The next transmission: (index in the queue, start time). Each node offers the oldest of
+    /// its frames; when the bus goes idle, the lowest ID among the offered frames wins, as CAN
+    /// arbitration does.
+    fn next_tx(&self) -> Option<(usize, Duration)> {
+        let is_head = |t: &Tx| {
+            !self
+                .queue
+                .iter()
+                .any(|o| o.source == t.source && o.seq < t.seq)
+        };
+        let heads: Vec<usize> = (0..self.queue.len())
+            .filter(|&i| is_head(&self.queue[i]))
+            .collect();
+        let earliest = heads.iter().map(|&i| self.queue[i].ready).min()?;
+        let start = earliest.max(self.bus_free);
+        let best = heads
+            .into_iter()
+            .filter(|&i| self.queue[i].ready <= start)
+            .min_by_key(|&i| (self.queue[i].frame.id(), self.queue[i].seq))?;
+        Some((best, start))
+    }
+
+    /// When the next transmission ends, if one is queued.
+    fn next_completion(&self) -> Option<Duration> {
+        self.next_tx()
+            .map(|(_, start)| start + self.timing.frame_time)
+    }
+
+    /// Carries out every transmission that ends by `t`; with `stop_for`, stops as soon as that
+    /// endpoint has a frame.
+    fn run_until(&mut self, t: Duration, stop_for: Option<usize>) {
+        while let Some((i, start)) = self.next_tx() {
+            let end = start + self.timing.frame_time;
+            if end > t {
+                break;
+            }
+            let tx = self.queue.remove(i);
+            self.bus_free = end;
+            self.transmitted(end, tx);
+            if let Some(e) = stop_for {
+                if self
+                    .inboxes
+                    .get(e)
+                    .and_then(Option::as_ref)
+                    .is_some_and(|b| !b.is_empty())
+                {
+                    break;
+                }
+            }
         }
-        let arrive = now.max(self.tx_free) + self.timing.frame_time;
-        self.tx_free = arrive;
-        let ready = arrive + self.timing.reply_latency;
-        match decode(frame) {
+    }
+
+    /// A frame has crossed the bus at `end`: every other host receives it; addressed motors and
+    /// IO nodes act on it and queue their replies.
+    fn transmitted(&mut self, end: Duration, tx: Tx) {
+        for (k, inbox) in self.inboxes.iter_mut().enumerate() {
+            if tx.source == Source::Host(k) {
+                continue;
+            }
+            if let Some(inbox) = inbox {
+                inbox.push_back((end, tx.frame));
+            }
+        }
+        if !matches!(tx.source, Source::Host(_)) {
+            return;
+        }
+        let frame = tx.frame;
+        let ready = end + self.timing.reply_latency;
+        match decode(&frame) {
             Ok(Message::Request { to, request }) => {
                 let ids: Vec<u8> = match to {
                     Address::Motor(m) => vec![m.get()],
@@ -159,24 +239,24 @@ impl Inner {
                     let reply = self
                         .motors
                         .get_mut(&id)
-                        .and_then(|m| m.handle(arrive, &request));
+                        .and_then(|m| m.handle(end, &request));
                     if let (Some(r), Some(m)) = (reply, self.motors.get(&id)) {
                         let f = r.encode(m.spec().id);
-                        self.deliver(ready, f);
+                        self.enqueue(ready, Source::Node(f.id()), f);
                     }
                 }
             }
-            // Replies from the host, or garbage: nobody answers (as on a real bus).
+            // Replies from a host, or garbage: nobody answers (as on a real bus).
             Ok(Message::Reply { .. }) => {}
             Err(_) => {
                 if let Some(node) = self.io_nodes.get_mut(&frame.id()) {
-                    if let Some((channel, on)) = parse_io_request(frame) {
+                    if let Some((channel, on)) = parse_io_request(&frame) {
                         if !node.silent {
                             if let Some(o) = node.outputs.get_mut(usize::from(channel)) {
                                 *o = on;
                             }
                             let reply = io_reply_frame(frame.id(), channel, on);
-                            self.deliver(ready, reply);
+                            self.enqueue(ready, Source::Node(reply.id()), reply);
                         }
                     }
                 }
@@ -184,14 +264,27 @@ impl Inner {
         }
     }
 
-    fn pop_due(&mut self, limit: Duration) -> Option<(Duration, Frame)> {
-        match self.inbox.first() {
-            Some((t, _, _)) if *t <= limit => {
-                let (t, _, f) = self.inbox.remove(0);
-                Some((t, f))
-            }
-            _ => None,
+    fn send(&mut self, from: usize, frame: &Frame) {
+        let now = self.clock.now();
+        self.run_until(now, None);
+        if self.sent.len() < self.log_limit {
+            self.sent.push((now, *frame));
         }
+        self.enqueue(now, Source::Host(from), *frame);
+    }
+
+    /// The first frame for `endpoint` delivered by `limit`, carrying out transmissions up to
+    /// it (and no further).
+    fn pop_due(&mut self, endpoint: usize, limit: Duration) -> Option<(Duration, Frame)> {
+        if self.inboxes.get(endpoint)?.as_ref()?.is_empty() {
+            self.run_until(limit, Some(endpoint));
+        }
+        self.inboxes.get_mut(endpoint)?.as_mut()?.pop_front()
+    }
+
+    fn catch_up(&mut self) {
+        let now = self.clock.now();
+        self.run_until(now, None);
     }
 }
 
@@ -210,10 +303,10 @@ impl SimBus {
                 timing: BusTiming::default(),
                 motors: BTreeMap::new(),
                 io_nodes: BTreeMap::new(),
-                inbox: Vec::new(),
+                inboxes: Vec::new(),
                 seq: 0,
-                tx_free: Duration::ZERO,
-                rx_free: Duration::ZERO,
+                queue: Vec::new(),
+                bus_free: Duration::ZERO,
                 sent: Vec::new(),
                 log_limit: 1_000_000,
             })),
@@ -252,6 +345,7 @@ impl SimBus {
     /// Runs `f` on motor `id`, advanced to now; `None` when there is no such motor.
     pub fn motor<R>(&self, id: u8, f: impl FnOnce(&mut SimMotor) -> R) -> Option<R> {
         let mut g = self.lock();
+        g.catch_up();
         let now = g.clock.now();
         g.motors.get_mut(&id).map(|m| {
             m.advance(now);
@@ -261,8 +355,9 @@ impl SimBus {
 
     /// Output `channel` of the IO node at `request_id`.
     pub fn io_output(&self, request_id: u16, channel: u8) -> Option<bool> {
-        self.lock()
-            .io_nodes
+        let mut g = self.lock();
+        g.catch_up();
+        g.io_nodes
             .get(&request_id)
             .and_then(|n| n.outputs.get(usize::from(channel)).copied())
     }
@@ -290,7 +385,7 @@ impl SimBus {
         clock.wait_until(clock.now() + d);
     }
 
-    /// Every frame the host sent so far, with the time it was sent.
+    /// Every frame the hosts sent so far, with the time it was sent.
     pub fn sent_frames(&self) -> Vec<(Duration, Frame)> {
         self.lock().sent.clone()
     }
@@ -300,32 +395,22 @@ impl SimBus {
         self.lock().sent.clear();
     }
 
-    /// An endpoint for the host (the driver) on this bus.
+    /// A new host endpoint on this bus. Every endpoint receives every motor's reply and the
+    /// other endpoints' frames, as nodes on a real bus do.
     pub fn transport(&self) -> SimTransport {
-        SimTransport { bus: self.clone() }
-    }
-
-    /// Sends a frame as the host would (for servers that relay frames from elsewhere).
-    pub fn host_send(&self, frame: &Frame) {
-        self.lock().send(frame);
-    }
-
-    /// The next frame for the host due by now, if any.
-    pub fn host_poll(&self) -> Option<Frame> {
         let mut g = self.lock();
-        let now = g.clock.now();
-        g.pop_due(now).map(|(_, f)| f)
-    }
-
-    /// When the next frame for the host is due.
-    pub fn next_delivery(&self) -> Option<Duration> {
-        self.lock().inbox.first().map(|(t, _, _)| *t)
+        g.inboxes.push(Some(Inbox::new()));
+        SimTransport {
+            bus: self.clone(),
+            endpoint: g.inboxes.len() - 1,
+        }
     }
 }
 
-/// The host's end of a [`SimBus`].
+/// A host's end of a [`SimBus`].
 pub struct SimTransport {
     bus: SimBus,
+    endpoint: usize,
 }
 
 impl SimTransport {
@@ -335,9 +420,17 @@ impl SimTransport {
     }
 }
 
+impl Drop for SimTransport {
+    fn drop(&mut self) {
+        if let Some(slot) = self.bus.lock().inboxes.get_mut(self.endpoint) {
+            *slot = None;
+        }
+    }
+}
+
 impl Transport for SimTransport {
     fn send(&mut self, frame: &Frame) -> Result<(), TransportError> {
-        self.bus.lock().send(frame);
+        self.bus.lock().send(self.endpoint, frame);
         Ok(())
     }
 
@@ -347,22 +440,19 @@ impl Transport for SimTransport {
         loop {
             let mut g = self.bus.lock();
             if clock.is_virtual() {
-                let r = g.pop_due(deadline);
+                let r = g.pop_due(self.endpoint, deadline);
                 let until = r.as_ref().map_or(deadline, |(t, _)| *t);
                 clock.wait_until(until);
                 return Ok(r.map(|(_, f)| f));
             }
             let now = clock.now();
-            if let Some((_, f)) = g.pop_due(now) {
+            if let Some((_, f)) = g.pop_due(self.endpoint, now) {
                 return Ok(Some(f));
             }
             if now >= deadline {
                 return Ok(None);
             }
-            let next = g
-                .inbox
-                .first()
-                .map_or(deadline, |(t, _, _)| (*t).min(deadline));
+            let next = g.next_completion().map_or(deadline, |t| t.min(deadline));
             drop(g);
             clock.wait_until(next);
         }
@@ -371,7 +461,7 @@ impl Transport for SimTransport {
     fn try_recv(&mut self) -> Result<Option<Frame>, TransportError> {
         let mut g = self.bus.lock();
         let now = g.clock.now();
-        Ok(g.pop_due(now).map(|(_, f)| f))
+        Ok(g.pop_due(self.endpoint, now).map(|(_, f)| f))
     }
 
     fn now(&self) -> Duration {
@@ -415,9 +505,53 @@ mod tests {
             times.iter().map(|x| x.1).collect::<Vec<_>>(),
             [0x241, 0x242, 0x243]
         );
-        // First: 1 request frame + 2 ms + 1 reply frame.
+        // First: 1 request frame + 2 ms + 1 reply frame; the others right behind it on the bus.
         assert_eq!(times[0].0, Duration::from_micros(2250));
         assert_eq!(times[2].0 - times[0].0, Duration::from_micros(250));
+    }
+
+    #[test]
+    fn requests_and_replies_share_one_medium() {
+        let bus = SimBus::new(SimClock::virtual_time());
+        bus.add_motor(SimMotorSpec::x6_40(id(1)));
+        let mut t = bus.transport();
+        // 20 requests hold the bus for 2.5 ms; the first reply, ready at 2.125 ms, waits for it.
+        for _ in 0..20 {
+            t.send(&Request::ReadStatus2.encode(Address::Motor(id(1))))
+                .unwrap();
+        }
+        let f = t.recv_timeout(Duration::from_millis(10)).unwrap().unwrap();
+        assert_eq!(f.id(), 0x241);
+        assert_eq!(t.now(), Duration::from_micros(20 * 125 + 125));
+        let mut n = 1;
+        while t.recv_timeout(Duration::from_millis(10)).unwrap().is_some() {
+            n += 1;
+        }
+        assert_eq!(n, 20);
+        // Back to back after the requests: 40 frames in all.
+        assert_eq!(
+            t.now(),
+            Duration::from_micros(40 * 125) + Duration::from_millis(10)
+        );
+    }
+
+    #[test]
+    fn every_endpoint_sees_the_replies_and_the_other_hosts_frames() {
+        let bus = SimBus::new(SimClock::virtual_time());
+        bus.add_motor(SimMotorSpec::x6_40(id(1)));
+        let mut a = bus.transport();
+        let mut b = bus.transport();
+        a.send(&Request::ReadStatus2.encode(Address::Motor(id(1))))
+            .unwrap();
+        let seen_b: Vec<u16> =
+            std::iter::from_fn(|| b.recv_timeout(Duration::from_millis(5)).unwrap())
+                .map(|f| f.id())
+                .collect();
+        assert_eq!(seen_b, [0x141, 0x241]);
+        let seen_a: Vec<u16> = std::iter::from_fn(|| a.try_recv().unwrap())
+            .map(|f| f.id())
+            .collect();
+        assert_eq!(seen_a, [0x241]);
     }
 
     #[test]

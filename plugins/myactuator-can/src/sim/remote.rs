@@ -66,7 +66,7 @@ impl SimBusServer {
         let stop2 = stop.clone();
         let thread = std::thread::Builder::new()
             .name("pbt-can-sim-bus".to_string())
-            .spawn(move || serve(&sock, &bus, &stop2))?;
+            .spawn(move || serve(&sock, bus.transport(), &stop2))?;
         Ok(SimBusServer {
             path,
             stop,
@@ -80,7 +80,7 @@ impl SimBusServer {
     }
 }
 
-fn serve(sock: &UnixDatagram, bus: &SimBus, stop: &AtomicBool) {
+fn serve(sock: &UnixDatagram, mut bus: super::SimTransport, stop: &AtomicBool) {
     let mut clients: Vec<PathBuf> = Vec::new();
     let mut buf = [0u8; 64];
     while !stop.load(Ordering::SeqCst) {
@@ -94,7 +94,7 @@ fn serve(sock: &UnixDatagram, bus: &SimBus, stop: &AtomicBool) {
                         }
                     }
                     if kind == KIND_FRAME {
-                        bus.host_send(&frame);
+                        let _ = bus.send(&frame);
                     }
                 }
             }
@@ -105,7 +105,7 @@ fn serve(sock: &UnixDatagram, bus: &SimBus, stop: &AtomicBool) {
                 ) => {}
             Err(_) => std::thread::sleep(Duration::from_millis(1)),
         }
-        while let Some(f) = bus.host_poll() {
+        while let Ok(Some(f)) = bus.try_recv() {
             let msg = pack(KIND_FRAME, &f);
             // A client that went away is dropped from the list.
             clients.retain(|c| sock.send_to(&msg, c).is_ok());
