@@ -313,6 +313,23 @@ pub struct Rigid {
     pub rotation_xyzw: [f32; 4],
 }
 
+impl Rigid {
+    /// True when every translation and quaternion component differs by at most `tol`.
+    pub fn close_to(&self, other: &Rigid, tol: f32) -> bool {
+        let t = self
+            .translation
+            .iter()
+            .zip(&other.translation)
+            .all(|(a, b)| (a - b).abs() <= tol);
+        let r = self
+            .rotation_xyzw
+            .iter()
+            .zip(&other.rotation_xyzw)
+            .all(|(a, b)| (a - b).abs() <= tol);
+        t && r
+    }
+}
+
 /// A `Transform3D` series of one entity (its pose relative to its parent entity), on change.
 #[derive(Debug)]
 pub struct TransformSeries {
@@ -347,10 +364,10 @@ impl TransformSeries {
         self.rows + self.index.len() as u64
     }
 
-    /// Records the pose at `t` unless it equals the previous one (then latest-at already gives
-    /// it).
+    /// Records the pose at `t` unless it equals the previous one to 10⁻⁷ (then latest-at
+    /// already gives it; frames fixed to their parent only differ by rounding).
     pub fn push(&mut self, t: RowTime, pose: Rigid) {
-        if self.last == Some(pose) {
+        if self.last.is_some_and(|l| l.close_to(&pose, 1e-7)) {
             return;
         }
         self.index.push(t);

@@ -95,6 +95,11 @@ impl Geometry {
         &self.arm
     }
 
+    /// Interval between 3D frames in sample time `[ns]`.
+    pub fn period_ns(&self) -> i64 {
+        self.period_ns
+    }
+
     /// 3D frames logged so far.
     pub fn frames_logged(&self) -> u64 {
         self.frames_logged

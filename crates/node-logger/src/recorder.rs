@@ -625,15 +625,28 @@ impl Recorder {
             );
         }
         m.last_state = Some(*s);
-        if self.geometry.due(t.stamp_ns) {
+        if self.geometry.due(t.stamp_ns) && self.triggers_geometry(i, t.stamp_ns) {
             self.emit_geometry(t)?;
         }
         Ok(())
     }
 
-    /// Logs a 3D frame from the newest state of every module (the host joints from the newest
-    /// kinematics, or `q0`). Its `seq` is module 1's sequence number.
-    fn emit_geometry(&mut self, t: RowTime) -> Result<(), LogError> {
+    /// 3D frames are triggered by the lowest-numbered module that is publishing (its newest
+    /// sample no older than two 3D periods): normally module 1, so that a frame's `stamp` and
+    /// `seq` are those of one module-1 sample, whatever order the topics are read in.
+    fn triggers_geometry(&self, index: usize, stamp_ns: i64) -> bool {
+        let fresh_after = stamp_ns - 2 * self.geometry.period_ns();
+        let first_fresh = self.modules.iter().position(|m| {
+            m.last_state.is_some_and(|s| {
+                i64::try_from(s.header.stamp_ns).unwrap_or(i64::MAX) >= fresh_after
+            })
+        });
+        first_fresh.is_none_or(|f| f == index)
+    }
+
+    /// Logs a 3D frame at `at` (the triggering sample's stamp and sequence number) from the newest
+    /// state of every module (host joints from the newest kinematics, or `q0`).
+    fn emit_geometry(&mut self, at: RowTime) -> Result<(), LogError> {
         let mut q = self.host_q.clone();
         let mut modes = Vec::with_capacity(self.modules.len());
         let host = self.spec.host_dof();
@@ -653,15 +666,6 @@ impl Recorder {
         }
         let Ok(modes) = ModeString::new(modes) else {
             return Ok(());
-        };
-        let seq = self
-            .modules
-            .first()
-            .and_then(|m| m.last_state)
-            .map_or(t.seq, |s| s.header.sequence as i64);
-        let at = RowTime {
-            stamp_ns: t.stamp_ns,
-            seq,
         };
         if !self.geometry.emit(&self.rec, at, &q, &modes)? {
             let (n, why) = self.geometry.refused();
