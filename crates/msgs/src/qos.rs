@@ -41,10 +41,14 @@ pub struct Qos {
 }
 
 /// State topics (module state, kinematics, dynamics): the newest sample wins.
+///
+/// The buffer still holds 32 samples (32 ms at 1 kHz): `Subscriber::latest` drains it and returns
+/// the newest (latest-value reading is unchanged), while a reader that wants every sample (the
+/// rerun logger, `pbt hz`) survives a 32 ms scheduling stall instead of 2 ms without a gap.
 pub const LATEST_VALUE: Qos = Qos {
     delivery: Delivery::LatestValue,
     history: 1,
-    subscriber_buffer: 2,
+    subscriber_buffer: 32,
     subscriber_borrowed: 2,
     publisher_loans: 2,
     max_publishers: 4,
