@@ -1,4 +1,4 @@
-//! Time stepping for the simulator: semi-implicit Euler, symplectic Euler and RK4.
+//! Time stepping for the simulator: semi-implicit Euler, symplectic Euler, Störmer–Verlet, RK4.
 
 use crate::algo::{cholesky, cholesky_solve, Mot, MAX_DOF};
 use crate::dynamics::{Dynamics, Energy};
@@ -17,6 +17,9 @@ pub enum Integrator {
     /// Symplectic Euler in (q, p = M q̇), implicit in p (fixed-point iterations): symplectic for
     /// any M(q), so a passive arm's energy error stays bounded, O(h).
     SymplecticEuler,
+    /// Störmer–Verlet (leapfrog) in (q, p), implicit in p and q: symplectic and second order, so
+    /// the energy error stays bounded, O(h²).
+    StormerVerlet,
     /// Classic fourth-order Runge–Kutta: four forward dynamics per step, energy error O(h⁴).
     /// By default, this one: the most accurate per microsecond at 1 kHz.
     #[default]
@@ -28,14 +31,17 @@ impl fmt::Display for Integrator {
         f.write_str(match self {
             Integrator::SemiImplicitEuler => "semi-implicit-euler",
             Integrator::SymplecticEuler => "symplectic-euler",
+            Integrator::StormerVerlet => "stormer-verlet",
             Integrator::Rk4 => "rk4",
         })
     }
 }
 
-/// An integrator name that is not `semi-implicit-euler`, `symplectic-euler` or `rk4`.
+/// An integrator name that is not `semi-implicit-euler`, `symplectic-euler`, `stormer-verlet` or `rk4`.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown integrator {0:?}: use semi-implicit-euler, symplectic-euler or rk4")]
+#[error(
+    "unknown integrator {0:?}: use semi-implicit-euler, symplectic-euler, stormer-verlet or rk4"
+)]
 pub struct IntegratorParseError(pub String);
 
 impl FromStr for Integrator {
@@ -45,6 +51,7 @@ impl FromStr for Integrator {
         match s.trim().to_ascii_lowercase().replace('_', "-").as_str() {
             "semi-implicit-euler" | "euler" => Ok(Integrator::SemiImplicitEuler),
             "symplectic-euler" | "symplectic" => Ok(Integrator::SymplecticEuler),
+            "stormer-verlet" | "verlet" | "leapfrog" => Ok(Integrator::StormerVerlet),
             "rk4" => Ok(Integrator::Rk4),
             _ => Err(IntegratorParseError(s.to_string())),
         }
@@ -88,7 +95,8 @@ impl Dynamics {
                 }
             }
             Integrator::Rk4 => self.rk4(q, qd, tau, dt)?,
-            Integrator::SymplecticEuler => self.symplectic_euler(q, qd, tau, dt)?,
+            Integrator::SymplecticEuler => self.symplectic(false, q, qd, tau, dt, 0)?,
+            Integrator::StormerVerlet => self.symplectic(true, q, qd, tau, dt, 0)?,
         }
         Ok(())
     }
@@ -141,41 +149,124 @@ impl Dynamics {
         }
     }
 
-    /// `p⁺ = p + h (τ − ∂U/∂q(q) + ∂T/∂q(q, q̇⁺))`, `q̇⁺ = M(q)⁻¹ p⁺`, `q⁺ = q + h q̇⁺`; where the
-    /// fixed-point iteration for q̇⁺ does not converge (very fast motion), two half steps instead.
-    fn symplectic_euler(
-        &self,
-        q: &mut [f64],
-        qd: &mut [f64],
-        tau: &[f64],
-        h: f64,
-    ) -> Result<(), DynamicsError> {
-        self.symplectic_substeps(q, qd, tau, h, 0)
+    /// M(q) factorised into `l`.
+    fn factor(&self, q: &[f64], l: &mut [f64]) -> Result<(), DynamicsError> {
+        let n = self.dof();
+        self.chain.crba(q, &mut l[..n * n]);
+        cholesky(&mut l[..n * n], n)
+            .map_err(|(pivot, value)| DynamicsError::NotPositiveDefinite { pivot, value })
     }
 
-    fn symplectic_substeps(
+    /// g(q) into `g`.
+    fn gravity_into(&self, q: &[f64], g: &mut [f64]) {
+        let n = self.dof();
+        let zero = [0.0; MAX_DOF];
+        let base = Mot {
+            w: V3::zeros(),
+            dw: V3::zeros(),
+            a: -self.gravity(),
+        };
+        self.chain
+            .rnea(q, &zero[..n], &zero[..n], &base, &mut g[..n]);
+    }
+
+    /// `M(q) q̇ + h (τ − g(q))` into `out`, and M(q) factorised into `l`.
+    fn momentum_base(
         &self,
+        q: &[f64],
+        qd: &[f64],
+        tau: &[f64],
+        h: f64,
+        l: &mut [f64],
+        out: &mut [f64],
+    ) -> Result<(), DynamicsError> {
+        let n = self.dof();
+        self.chain.crba(q, &mut l[..n * n]);
+        for i in 0..n {
+            out[i] = (0..n).map(|j| l[i * n + j] * qd[j]).sum();
+        }
+        cholesky(&mut l[..n * n], n)
+            .map_err(|(pivot, value)| DynamicsError::NotPositiveDefinite { pivot, value })?;
+        let mut g = [0.0; MAX_DOF];
+        self.gravity_into(q, &mut g);
+        for j in 0..n {
+            out[j] += h * (tau[j] - g[j]);
+        }
+        Ok(())
+    }
+
+    /// Solves `p = base + h ∂T/∂q(q, M(q)⁻¹ p)` by fixed-point iteration from q̇ = `v`; leaves
+    /// p in `p` and `M⁻¹ p` in `v`. False when the iteration does not converge.
+    fn momentum_iteration(
+        &self,
+        q: &[f64],
+        l: &[f64],
+        base: &[f64],
+        h: f64,
+        v: &mut [f64],
+        p: &mut [f64],
+    ) -> bool {
+        let n = self.dof();
+        let mut grad = [0.0; MAX_DOF];
+        let mut next = [0.0; MAX_DOF];
+        let mut last_change = f64::INFINITY;
+        for _ in 0..MAX_ITERATIONS {
+            self.kinetic_gradient(q, &v[..n], &mut grad[..n]);
+            for j in 0..n {
+                p[j] = base[j] + h * grad[j];
+            }
+            next[..n].copy_from_slice(&p[..n]);
+            cholesky_solve(&l[..n * n], n, &mut next[..n]);
+            let scale = v[..n].iter().fold(1.0f64, |a, x| a.max(x.abs()));
+            let change = (0..n).fold(0.0f64, |a, j| a.max((next[j] - v[j]).abs()));
+            v[..n].copy_from_slice(&next[..n]);
+            if change <= 1e-12 * scale {
+                return true;
+            }
+            if !change.is_finite() {
+                return false;
+            }
+            if change > 0.9 * last_change {
+                // Not contracting: accept at the finite-difference noise floor, else give up.
+                return change <= 1e-9 * scale;
+            }
+            last_change = change;
+        }
+        false
+    }
+
+    /// A symplectic step with up to [`MAX_HALVINGS`] halvings where its iterations do not converge.
+    fn symplectic(
+        &self,
+        verlet: bool,
         q: &mut [f64],
         qd: &mut [f64],
         tau: &[f64],
         h: f64,
         depth: u32,
     ) -> Result<(), DynamicsError> {
-        if self.symplectic_try(q, qd, tau, h)? {
+        let done = if verlet {
+            self.verlet_try(q, qd, tau, h)?
+        } else {
+            self.euler_try(q, qd, tau, h)?
+        };
+        if done {
             return Ok(());
         }
         if depth >= MAX_HALVINGS {
             return Err(DynamicsError::Invalid {
-                what: "time step (symplectic Euler does not converge even after halving it)",
+                what: "time step (the symplectic scheme does not converge even after halving it)",
                 value: h,
             });
         }
-        self.symplectic_substeps(q, qd, tau, 0.5 * h, depth + 1)?;
-        self.symplectic_substeps(q, qd, tau, 0.5 * h, depth + 1)
+        self.symplectic(verlet, q, qd, tau, 0.5 * h, depth + 1)?;
+        self.symplectic(verlet, q, qd, tau, 0.5 * h, depth + 1)
     }
 
-    /// One symplectic Euler step; `Ok(false)` (state untouched) when the iteration fails.
-    fn symplectic_try(
+    /// Symplectic Euler: `p⁺ = p + h (τ − g(q) + ∂T/∂q(q, q̇⁺))`, `q̇⁺ = M(q)⁻¹ p⁺`,
+    /// `q⁺ = q + h q̇⁺`; the state carried over is p⁺, i.e. the velocity `M(q⁺)⁻¹ p⁺`.
+    /// `Ok(false)`, state untouched, when the iteration fails.
+    fn euler_try(
         &self,
         q: &mut [f64],
         qd: &mut [f64],
@@ -183,46 +274,64 @@ impl Dynamics {
         h: f64,
     ) -> Result<bool, DynamicsError> {
         let n = self.dof();
-        let mut m = [0.0; MAX_DOF * MAX_DOF];
-        let m = &mut m[..n * n];
-        self.chain.crba(q, m);
-        // p = M q̇ before M is factorised.
+        let mut l = [0.0; MAX_DOF * MAX_DOF];
         let mut base = [0.0; MAX_DOF];
-        for i in 0..n {
-            base[i] = (0..n).map(|j| m[i * n + j] * qd[j]).sum();
-        }
-        cholesky(m, n)
-            .map_err(|(pivot, value)| DynamicsError::NotPositiveDefinite { pivot, value })?;
-        let mut g = [0.0; MAX_DOF];
-        let zero = [0.0; MAX_DOF];
-        let grav = Mot {
-            w: V3::zeros(),
-            dw: V3::zeros(),
-            a: -self.gravity(),
-        };
-        self.chain
-            .rnea(q, &zero[..n], &zero[..n], &grav, &mut g[..n]);
-        for j in 0..n {
-            base[j] += h * (tau[j] - g[j]);
-        }
-        let mut v = [0.0; MAX_DOF];
+        self.momentum_base(q, qd, tau, h, &mut l, &mut base)?;
+        let (mut v, mut p) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
         v[..n].copy_from_slice(qd);
-        let mut dt = [0.0; MAX_DOF];
-        let mut next = [0.0; MAX_DOF];
-        let mut p = [0.0; MAX_DOF];
+        if !self.momentum_iteration(q, &l, &base, h, &mut v, &mut p) {
+            return Ok(false);
+        }
+        for j in 0..n {
+            q[j] += h * v[j];
+        }
+        self.factor(q, &mut l)?;
+        cholesky_solve(&l[..n * n], n, &mut p[..n]);
+        qd.copy_from_slice(&p[..n]);
+        Ok(true)
+    }
+
+    /// Störmer–Verlet for a non-separable H (Hairer, Lubich, Wanner, eq. I.3.4):
+    /// `p½ = p + h/2 (τ − g(q) + ∂T/∂q(q, M(q)⁻¹p½))` (implicit in p½),
+    /// `q⁺ = q + h/2 (M(q)⁻¹ + M(q⁺)⁻¹) p½` (implicit in q⁺),
+    /// `p⁺ = p½ + h/2 (τ − g(q⁺) + ∂T/∂q(q⁺, M(q⁺)⁻¹p½))`.
+    fn verlet_try(
+        &self,
+        q: &mut [f64],
+        qd: &mut [f64],
+        tau: &[f64],
+        h: f64,
+    ) -> Result<bool, DynamicsError> {
+        let n = self.dof();
+        let half = 0.5 * h;
+        let mut l = [0.0; MAX_DOF * MAX_DOF];
+        let mut base = [0.0; MAX_DOF];
+        self.momentum_base(q, qd, tau, half, &mut l, &mut base)?;
+        let (mut va, mut ph) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+        va[..n].copy_from_slice(qd);
+        if !self.momentum_iteration(q, &l, &base, half, &mut va, &mut ph) {
+            return Ok(false);
+        }
+        // q⁺ by fixed-point iteration, from the explicit Euler guess.
+        let mut qn = [0.0; MAX_DOF];
+        for j in 0..n {
+            qn[j] = q[j] + h * va[j];
+        }
+        let mut vb = [0.0; MAX_DOF];
+        let scale = q.iter().fold(1.0f64, |a, x| a.max(x.abs()));
         let mut last_change = f64::INFINITY;
         let mut converged = false;
         for _ in 0..MAX_ITERATIONS {
-            self.kinetic_gradient(q, &v[..n], &mut dt[..n]);
+            self.factor(&qn[..n], &mut l)?;
+            vb[..n].copy_from_slice(&ph[..n]);
+            cholesky_solve(&l[..n * n], n, &mut vb[..n]);
+            let mut change = 0.0f64;
             for j in 0..n {
-                p[j] = base[j] + h * dt[j];
+                let x = q[j] + half * (va[j] + vb[j]);
+                change = change.max((x - qn[j]).abs());
+                qn[j] = x;
             }
-            next[..n].copy_from_slice(&p[..n]);
-            cholesky_solve(m, n, &mut next[..n]);
-            let scale = v[..n].iter().fold(1.0f64, |a, x| a.max(x.abs()));
-            let change = (0..n).fold(0.0f64, |a, j| a.max((next[j] - v[j]).abs()));
-            v[..n].copy_from_slice(&next[..n]);
-            if change <= 1e-12 * scale {
+            if change <= 1e-14 * scale {
                 converged = true;
                 break;
             }
@@ -230,8 +339,7 @@ impl Dynamics {
                 break;
             }
             if change > 0.9 * last_change {
-                // Not contracting: accept at the finite-difference noise floor, else give up.
-                converged = change <= 1e-9 * scale;
+                converged = change <= 1e-11 * scale;
                 break;
             }
             last_change = change;
@@ -239,18 +347,20 @@ impl Dynamics {
         if !converged {
             return Ok(false);
         }
-        // p⁺ is the state carried over: the velocity at q⁺ is M(q⁺)⁻¹ p⁺, not the q̇⁺ used above.
-        let mut q_next = [0.0; MAX_DOF];
+        // The last q⁺ moved by at most the tolerance since M was factorised: refactor there.
+        self.factor(&qn[..n], &mut l)?;
+        vb[..n].copy_from_slice(&ph[..n]);
+        cholesky_solve(&l[..n * n], n, &mut vb[..n]);
+        let mut grad = [0.0; MAX_DOF];
+        self.kinetic_gradient(&qn[..n], &vb[..n], &mut grad[..n]);
+        let mut g = [0.0; MAX_DOF];
+        self.gravity_into(&qn[..n], &mut g);
+        let mut p = [0.0; MAX_DOF];
         for j in 0..n {
-            q_next[j] = q[j] + h * v[j];
+            p[j] = ph[j] + half * (tau[j] - g[j] + grad[j]);
         }
-        let mut m2 = [0.0; MAX_DOF * MAX_DOF];
-        let m2 = &mut m2[..n * n];
-        self.chain.crba(&q_next[..n], m2);
-        cholesky(m2, n)
-            .map_err(|(pivot, value)| DynamicsError::NotPositiveDefinite { pivot, value })?;
-        cholesky_solve(m2, n, &mut p[..n]);
-        q.copy_from_slice(&q_next[..n]);
+        cholesky_solve(&l[..n * n], n, &mut p[..n]);
+        q.copy_from_slice(&qn[..n]);
         qd.copy_from_slice(&p[..n]);
         Ok(true)
     }

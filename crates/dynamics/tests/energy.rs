@@ -1,8 +1,9 @@
 //! Passive energy conservation: τ = 0 from several starts for 3 s in every mode string of 2 and
-//! 3 units (large, medium, medium), with RK4 and with the symplectic Euler scheme; the relative
-//! drift (largest |E(t) − E(0)| over the largest kinetic energy) is small and shrinks with the step
-//! size (by 3× at least per halving for RK4, typically 16×; by 2× at least for a 4× finer symplectic
-//! Euler step: it is first order).
+//! 3 units (large, medium, medium), with RK4 and with the symplectic schemes; the relative drift
+//! (largest |E(t) − E(0)| over the largest kinetic energy) is small and shrinks with the step
+//! size: by 3× at least per halving for RK4 (typically 16×), by 6× at least for a 4× finer
+//! Störmer–Verlet step (second order, typically 16×), by 2× for a 4× finer symplectic Euler step
+//! (first order).
 //!
 //! A passive arm is violent: a P unit passing full stretch has only its rods' inertia
 //! (`m l²/12`) in θ, and a stretched unit spins about φ with its thin cylinders' axial inertia, so
@@ -96,6 +97,11 @@ fn rk4_conserves_energy() {
 }
 
 #[test]
+fn stormer_verlet_conserves_energy() {
+    check(Integrator::StormerVerlet, 1e-3, 4.0, 0.1, 6.0);
+}
+
+#[test]
 fn symplectic_euler_conserves_energy() {
     check(Integrator::SymplecticEuler, 5e-4, 4.0, 0.2, 2.0);
 }
@@ -111,6 +117,7 @@ fn a_held_arm_stays_put() {
     for method in [
         Integrator::SemiImplicitEuler,
         Integrator::SymplecticEuler,
+        Integrator::StormerVerlet,
         Integrator::Rk4,
     ] {
         let mut sim = Simulator::new(d.clone(), method, &q, &[0.0; 6]).unwrap();
@@ -133,7 +140,7 @@ fn a_held_arm_stays_put() {
             .unwrap(),
         Integrator::SymplecticEuler
     );
-    assert!("leapfrog".parse::<Integrator>().is_err());
+    assert!("midpoint".parse::<Integrator>().is_err());
     assert!(d
         .step(Integrator::Rk4, &mut q.clone(), &mut [0.0; 6], &g, 0.0)
         .is_err());
