@@ -23,6 +23,10 @@ pub enum Command {
     Urdf(Query),
     /// Many queries in one process: JSON lines on stdin, one JSON line out each.
     Batch(ArmArgs),
+    /// Joint and motor torques with margins to the rated and peak torques.
+    Torque(crate::torque::TorqueArgs),
+    /// Sweep θ of one unit and show where lifting becomes infeasible.
+    TorqueMap(crate::torque::TorqueMapArgs),
     /// Bring up the whole arm: drivers, kinematics, dynamics, planner, logger (simulated by default).
     Launch(crate::launch::LaunchArgs),
     /// List the arm's services with type, publishers and subscribers.

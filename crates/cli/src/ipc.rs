@@ -10,13 +10,13 @@ use std::time::Duration;
 #[derive(Debug, Clone, clap::Args)]
 pub struct ArmNs {
     /// Arm namespace (the `<arm>` in `pbt/<arm>/…`), usually the config's `name`.
-    #[arg(long, env = "PBT_ARM", default_value = "two_module_arm")]
+    #[arg(long, env = "PBT_ARM", default_value = "two-module-arm")]
     pub arm: String,
 }
 
 impl ArmNs {
     fn ns(&self) -> Result<Namespace> {
-        Ok(Namespace::new(&self.arm)?)
+        Ok(Namespace::for_arm(&self.arm)?)
     }
 }
 

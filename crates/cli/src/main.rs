@@ -4,6 +4,7 @@ mod args;
 mod ipc;
 mod kin;
 mod launch;
+mod torque;
 
 use clap::Parser;
 use std::process::ExitCode;
@@ -38,6 +39,8 @@ fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
         C::Urdf(a) => kin::urdf(&a),
         C::Batch(a) => kin::batch(&a),
         C::Launch(a) => launch::launch(&a),
+        C::Torque(a) => torque::torque(&a),
+        C::TorqueMap(a) => torque::torque_map(&a),
         C::Topics(a) => ipc::topics(&a),
         C::Echo(a) => ipc::echo(&a),
         C::Hz(a) => ipc::hz(&a),

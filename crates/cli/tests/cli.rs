@@ -197,3 +197,41 @@ fn urdf_is_written_to_stdout() {
         "6 UR5 joints + φ + θ"
     );
 }
+
+#[test]
+fn torque_reproduces_the_conventions_reference_value() {
+    // Large unit, 9 kg at S3, folded (θ = π): τ_θ = −(m_scissor/2 + M)·g·l = −(1.5 + 9)·9.81·0.16.
+    let v = json(&pbt(&[
+        "torque",
+        "--config",
+        "configs/single_large.toml",
+        "--modes",
+        "P",
+        "--q",
+        "0,3.141592653589793",
+        "--payload",
+        "9",
+        "--json",
+    ]));
+    let text = v.to_string();
+    let expect = -(1.5 + 9.0) * 9.81 * 0.16;
+    let theta = v["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|j| j["name"] == "θ1")
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(
+        (theta["torque_nm"].as_f64().unwrap() - expect).abs() < 1e-9,
+        "{text}"
+    );
+    // Two linear motors share it through r_lin = 3: τ_m = 2τ/3 together.
+    let linear: f64 = v["motors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| m["motor"]["role"] == "linear")
+        .map(|m| m["torque_nm"].as_f64().unwrap())
+        .sum();
+    assert!((linear - 2.0 * expect / 3.0).abs() < 1e-9, "{text}");
+}

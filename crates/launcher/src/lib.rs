@@ -200,7 +200,8 @@ impl Launch {
         if let Some(p) = &opts.processes {
             cfg.processes.clone_from(p);
         }
-        let ns = Namespace::new(opts.namespace.as_deref().unwrap_or(&spec.name)).map_err(ipc)?;
+        let ns =
+            Namespace::for_arm(opts.namespace.as_deref().unwrap_or(&spec.name)).map_err(ipc)?;
         let bin_dir = match &opts.bin_dir {
             Some(d) => d.clone(),
             None => std::env::current_exe()

@@ -75,6 +75,22 @@ impl Namespace {
         })
     }
 
+    /// The namespace of an arm config's `name` (`two_module_arm` → `two-module-arm`): `_` and
+    /// other characters a namespace cannot hold become `-`.
+    pub fn for_arm(name: &str) -> Result<Self, NameError> {
+        let mapped: String = name
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' {
+                    c
+                } else {
+                    '-'
+                }
+            })
+            .collect();
+        Self::new(&mapped)
+    }
+
     /// The arm name.
     pub fn arm(&self) -> &str {
         &self.arm

@@ -25,8 +25,8 @@ impl NodeArgs {
     /// The arm and its namespace.
     pub fn load(&self) -> Result<(ArmSpec, Namespace)> {
         let spec = pbt_model::load(&self.config)?;
-        let ns =
-            Namespace::new(self.namespace.as_deref().unwrap_or(&spec.name)).context("namespace")?;
+        let ns = Namespace::for_arm(self.namespace.as_deref().unwrap_or(&spec.name))
+            .context("namespace")?;
         Ok((spec, ns))
     }
 }

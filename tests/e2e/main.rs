@@ -1,0 +1,162 @@
+//! End-to-end: `pbt launch` with real processes on real iceoryx2 shared memory and real driver
+//! plugins. Each test has its own namespace, so they run in parallel.
+
+use pbt_e2e::{alive, kill9, namespace, root, shm_files, Launcher};
+use std::time::Duration;
+
+const ARM: &str = "configs/two_module_arm.toml";
+
+#[test]
+fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
+    let ns = namespace("task");
+    let task = root().join("tests/e2e/tasks/short.toml");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    );
+    let (code, out) = l.finish(Duration::from_secs(120));
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("task: 4/4 steps"), "{out}");
+    for step in ["unfold", "bend unit 1", "reach", "fold back"] {
+        assert!(out.contains(step), "{out}");
+    }
+    assert!(out.contains("shared memory: clean"), "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}
+
+#[test]
+fn killed_driver_is_restarted_while_the_others_keep_running() {
+    let ns = namespace("restart");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--idle",
+            "--duration",
+            "6",
+        ],
+    );
+    l.wait_for("all 5 processes ready", Duration::from_secs(60));
+    let pid = |l: &Launcher, name: &str| {
+        Launcher::pid_of(
+            l.seen
+                .iter()
+                .find(|s| s.contains(&format!("ready  {name} ")))
+                .expect("ready line"),
+        )
+    };
+    let (d1, d2) = (pid(&l, "driver-1"), pid(&l, "driver-2"));
+    std::thread::sleep(Duration::from_millis(500));
+    kill9(d2);
+    let ended = l.wait_for("ended  driver-2", Duration::from_secs(10));
+    assert!(
+        ended.contains("SIGKILL") && ended.contains("restarting"),
+        "{ended}"
+    );
+    let again = l.wait_for("ready  driver-2", Duration::from_secs(20));
+    assert_ne!(Launcher::pid_of(&again), d2);
+    l.wait_for("restarted driver-2", Duration::from_secs(5));
+    assert!(alive(d1), "driver-1 kept running");
+    let (code, out) = l.finish(Duration::from_secs(60));
+    assert_eq!(code, 0, "{out}");
+    let row = out
+        .lines()
+        .find(|r| r.trim_start().starts_with("driver-2 "))
+        .expect("summary row");
+    assert_eq!(
+        row.split_whitespace().nth(3),
+        Some("1"),
+        "one restart: {row}"
+    );
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}
+
+#[test]
+fn killing_the_launcher_leaves_no_orphan() {
+    let ns = namespace("orphan");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--idle",
+            "--duration",
+            "60",
+        ],
+    );
+    l.wait_for("all 5 processes ready", Duration::from_secs(60));
+    let pids: Vec<u32> = l
+        .seen
+        .iter()
+        .filter(|s| s.contains("  ready  "))
+        .map(|s| Launcher::pid_of(s))
+        .collect();
+    assert_eq!(pids.len(), 5);
+    assert!(pids.iter().all(|p| alive(*p)));
+    kill9(l.child.id());
+    let _ = l.child.wait();
+    let end = std::time::Instant::now() + Duration::from_secs(10);
+    while pids.iter().any(|p| alive(*p)) && std::time::Instant::now() < end {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let orphans: Vec<u32> = pids.iter().copied().filter(|p| alive(*p)).collect();
+    assert!(
+        orphans.is_empty(),
+        "children outlived the launcher: {orphans:?}"
+    );
+    // The next launch in the same namespace cleans the dead nodes' resources and runs.
+    let mut again = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--idle",
+            "--duration",
+            "1",
+        ],
+    );
+    let (code, out) = again.finish(Duration::from_secs(60));
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("shared memory: clean"), "{out}");
+}
+
+#[test]
+fn bad_config_is_refused_before_anything_starts() {
+    let dir = std::env::temp_dir().join(namespace("badcfg"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("bad.toml");
+    std::fs::write(
+        &cfg,
+        "name = \"bad\"\nunits = [{ size = \"large\" }, { size = \"medium\", theta_max = 9.0 }]\n",
+    )
+    .unwrap();
+    let mut l = Launcher::start(cfg.to_str().unwrap(), &["--rerun", "off"]);
+    let (code, out) = l.finish(Duration::from_secs(30));
+    assert_eq!(code, 2, "{out}");
+    assert!(
+        out.contains("bad.toml:2: unit 2 (medium): field `theta_max`"),
+        "{out}"
+    );
+    assert!(!out.contains("ready"), "nothing may start: {out}");
+    let cfg2 = dir.join("bad_launch.toml");
+    std::fs::write(&cfg2, "name = \"bad2\"\nunits = [{ size = \"large\" }]\n[launch]\nrestart = { policy = \"sometimes\" }\n").unwrap();
+    let mut l = Launcher::start(cfg2.to_str().unwrap(), &["--rerun", "off"]);
+    let (code, out) = l.finish(Duration::from_secs(30));
+    assert_eq!(code, 2, "{out}");
+    assert!(out.contains("bad_launch.toml:4:"), "{out}");
+    assert!(!out.contains("ready"), "{out}");
+}
