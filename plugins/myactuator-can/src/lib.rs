@@ -5,6 +5,7 @@ pub mod clutch;
 pub mod config;
 pub mod driver;
 pub mod frame;
+pub mod plugin;
 pub mod protocol;
 pub mod sim;
 pub mod transport;
