@@ -49,6 +49,9 @@ pub struct HostOptions {
     pub record_lateness: bool,
     /// Print progress lines on stderr. By default, `true`.
     pub verbose: bool,
+    /// Run the loop thread under SCHED_FIFO at this priority (1–99; needs root or
+    /// CAP_SYS_NICE; a refusal is reported and the loop runs normally). By default, `None`.
+    pub rt_priority: Option<i32>,
 }
 
 impl HostOptions {
@@ -68,6 +71,7 @@ impl HostOptions {
             swap_plugins: Vec::new(),
             record_lateness: false,
             verbose: true,
+            rt_priority: None,
         }
     }
 }
@@ -329,6 +333,12 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         opts.rate_hz,
         path.display()
     ));
+    if let Some(prio) = opts.rt_priority {
+        match set_realtime(prio) {
+            Ok(()) => st.say(&format!("loop thread under SCHED_FIFO priority {prio}")),
+            Err(e) => st.say(&format!("SCHED_FIFO refused ({e}); running without")),
+        }
+    }
     let start = ProcStat::now();
     let mut waiting: Option<IncomingRequest<'_, DriverRequest, DriverReply>> = None;
     let mut next_bench_swap = opts.swap_every.map(|d| Instant::now() + d);
@@ -554,6 +564,21 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         start,
         end: ProcStat::now(),
     })
+}
+
+/// Puts the calling thread under SCHED_FIFO at `priority`.
+#[allow(unsafe_code)]
+fn set_realtime(priority: i32) -> std::io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: priority.clamp(1, 99),
+    };
+    // SAFETY: plain syscall on the calling thread with a valid parameter block.
+    let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::from_raw_os_error(r))
+    }
 }
 
 fn reply(st: &State, ok: bool, text: &str, sw: u64, pr: u64, cycle: u64) -> DriverReply {

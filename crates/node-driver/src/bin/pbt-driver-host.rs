@@ -45,6 +45,9 @@ struct RunArgs {
     /// Swap automatically when the plugin file changes (e.g. after `cargo build`).
     #[arg(long)]
     watch: bool,
+    /// Run the loop under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE).
+    #[arg(long)]
+    rt_priority: Option<i32>,
     /// Stop after this many seconds.
     #[arg(long)]
     duration_s: Option<f64>,
@@ -131,6 +134,7 @@ fn host(a: RunArgs) -> Result<()> {
     opts.rate_hz = a.rate_hz;
     opts.plugin = a.plugin;
     opts.watch = a.watch;
+    opts.rt_priority = a.rt_priority;
     opts.controller.watchdog = Duration::from_millis(a.watchdog_ms);
     opts.max_cycles = a.duration_s.map(|s| (s * a.rate_hz).ceil() as u64);
     pbt_node_driver::run(opts)?;
