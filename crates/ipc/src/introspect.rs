@@ -16,7 +16,7 @@ use pbt_msgs::{
 use serde_json::{json, Value};
 
 use crate::error::IntrospectError;
-use crate::node::{domain_config, list_nodes, Node, NodeInfo, NodeLife, NodeOptions};
+use crate::node::{domain_config, scan, Node, NodeInfo, NodeLife, NodeOptions};
 use crate::pubsub::SeqStatus;
 use crate::services::{service_name, type_name_of};
 
@@ -617,24 +617,35 @@ pub fn nodes(
     out: &mut dyn Write,
     opts: &NodesOptions,
 ) -> Result<Vec<NodeInfo>, IntrospectError> {
-    let list = list_nodes(ns, opts.cleanup)?;
+    let (list, report) = scan(ns, opts.cleanup)?;
+    let why = |n: &NodeInfo| {
+        report
+            .failed
+            .iter()
+            .find(|(f, _)| f.id == n.id)
+            .map(|(_, e)| e.clone())
+    };
     if opts.json {
         let v: Vec<Value> = list
             .iter()
-            .map(|n| json!({"name": n.name, "pid": n.pid, "state": n.life.name(), "id": n.id}))
+            .map(|n| {
+                let mut o =
+                    json!({"name": n.name, "pid": n.pid, "state": n.life.name(), "id": n.id});
+                if let Some(e) = why(n) {
+                    o["cleanup_error"] = Value::String(e);
+                }
+                o
+            })
             .collect();
         writeln!(out, "{}", Value::Array(v))?;
     } else {
         writeln!(out, "{:<12}  {:>8}  {:<40}  ID", "STATE", "PID", "NAME")?;
         for n in &list {
-            writeln!(
-                out,
-                "{:<12}  {:>8}  {:<40}  {}",
-                n.life.name(),
-                n.pid,
-                n.name,
-                n.id
-            )?;
+            let note = why(n)
+                .map(|e| format!("  (cannot clean: {e})"))
+                .unwrap_or_default();
+            let (state, pid, name, id) = (n.life.name(), n.pid, &n.name, &n.id);
+            writeln!(out, "{state:<12}  {pid:>8}  {name:<40}  {id}{note}")?;
         }
         let dead = list.iter().filter(|n| n.life == NodeLife::Dead).count();
         if dead > 0 {

@@ -42,13 +42,14 @@ mod node;
 mod pubsub;
 mod rpc;
 mod services;
+mod sweep;
 
 pub use cycle::{Cycle, CycleOptions, CycleStats, CycleSummary, Flow, HeartbeatSender, StopReason};
 pub use error::{IntrospectError, NodeError, OpenError, ReceiveError, RunError, SendError};
 pub use health::{HeartbeatMonitor, Liveness};
 pub use node::{
-    cleanup_dead_nodes, domain_config, list_nodes, CleanupReport, Node, NodeInfo, NodeLife,
-    NodeOptions,
+    cleanup_dead_nodes, domain_config, init_logging, list_nodes, CleanupReport, Node, NodeInfo,
+    NodeLife, NodeOptions,
 };
 pub use pubsub::{Publisher, Received, SendReport, SeqStatus, Subscriber, SubscriberStats};
 pub use rpc::{Client, IncomingRequest, PendingReply, Reply, Server};

@@ -18,13 +18,24 @@ use crate::error::NodeError;
 /// ([`Namespace::domain`]). Passing it explicitly everywhere also keeps iceoryx2 from looking for
 /// a config file (and from warning "No config file was loaded").
 pub fn domain_config(ns: &Namespace) -> Result<Config, NodeError> {
+    init_logging();
     let mut config = Config::default();
     let prefix = ns.domain();
     config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|_| NodeError::BadDomain {
         arm: ns.arm().to_string(),
         prefix: prefix.clone(),
     })?;
+    ensure_global_config(&config);
     Ok(config)
+}
+
+/// Sets iceoryx2's log level once per process: `IOX2_LOG_LEVEL` if set, otherwise `warn`
+/// (iceoryx2's default `info` is chatty for a robot's many processes).
+pub fn init_logging() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn)
+    });
 }
 
 /// Life state of an iceoryx2 node as seen from outside.
@@ -80,19 +91,28 @@ pub struct CleanupReport {
 /// Lists the iceoryx2 nodes of an arm; with `cleanup`, removes the stale resources of dead ones
 /// (they are then reported as [`NodeLife::Cleaned`]).
 pub fn list_nodes(ns: &Namespace, cleanup: bool) -> Result<Vec<NodeInfo>, NodeError> {
+    Ok(scan(ns, cleanup)?.0)
+}
+
+/// [`list_nodes`] plus the cleanup report.
+pub(crate) fn scan(
+    ns: &Namespace,
+    cleanup: bool,
+) -> Result<(Vec<NodeInfo>, CleanupReport), NodeError> {
+    init_logging();
     let config = domain_config(ns)?;
-    let (nodes, _) = scan_nodes(ns, &config, cleanup)?;
+    let result = scan_nodes(ns, &config, cleanup)?;
     if cleanup {
-        release_domain_if_unused(&config);
+        crate::sweep::release_domain_if_unused(&config);
     }
-    Ok(nodes)
+    Ok(result)
 }
 
 /// Removes the stale resources of every dead node of the arm.
 pub fn cleanup_dead_nodes(ns: &Namespace) -> Result<CleanupReport, NodeError> {
     let config = domain_config(ns)?;
     let report = scan_nodes(ns, &config, true)?.1;
-    release_domain_if_unused(&config);
+    crate::sweep::release_domain_if_unused(&config);
     Ok(report)
 }
 
@@ -124,7 +144,16 @@ fn scan_nodes(
                 info.life = NodeLife::Dead;
                 if cleanup {
                     use iceoryx2::node::NodeCleanupFailure as F;
-                    match view.try_remove_stale_resources() {
+                    let again = view.clone();
+                    let id = view.id().value();
+                    let mut result = view.try_remove_stale_resources();
+                    if result == Err(F::InternalError) {
+                        // A process killed while it wrote a tag file leaves a file iceoryx2's
+                        // cleaner does not list, so the node directory cannot be removed.
+                        crate::sweep::remove_orphans_of_dead_node(config, id);
+                        result = again.try_remove_stale_resources();
+                    }
+                    match result {
                         Ok(()) | Err(F::ResourcesAlreadyCleanedUp) => {
                             info.life = NodeLife::Cleaned;
                             report.cleaned.push(info.clone());
@@ -141,8 +170,36 @@ fn scan_nodes(
         arm: ns.arm().to_string(),
         cause: format!("{e}"),
     })?;
+    if cleanup {
+        crate::sweep::sweep_stale(config, None);
+    }
     nodes.sort_by(|a, b| (&a.name, a.pid, &a.id).cmp(&(&b.name, b.pid, &b.id)));
     Ok((nodes, report))
+}
+
+/// Makes `config` iceoryx2's global config (once per process). iceoryx2 falls back to the
+/// global config in a few places (cleaning a dead node whose details are gone); without this it
+/// would look for a config file, warn "No config file was loaded" and look in the wrong domain.
+/// A process that joins several arms gets the first one's domain as global config.
+fn ensure_global_config(config: &Config) {
+    use std::os::unix::ffi::OsStrExt as _;
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let Ok(text) = toml::to_string(config) else {
+            return;
+        };
+        let path = std::env::temp_dir().join(format!(
+            "pbt-iceoryx2-{}-{}.toml",
+            std::process::id(),
+            pbt_msgs::monotonic_ns()
+        ));
+        if std::fs::write(&path, text).is_ok() {
+            if let Ok(file) = iceoryx2::prelude::FilePath::new(path.as_os_str().as_bytes()) {
+                let _ = Config::setup_global_config_from_file(&file);
+            }
+            let _ = std::fs::remove_file(&path);
+        }
+    });
 }
 
 fn details(view: &impl NodeView) -> (String, i32) {
@@ -197,34 +254,7 @@ struct DomainRelease {
 
 impl Drop for DomainRelease {
     fn drop(&mut self) {
-        release_domain_if_unused(&self.config);
-    }
-}
-
-/// iceoryx2 keeps one persistent segment per domain (a counter for node ids, `…global_mgmt`)
-/// that outlives every node. Node ids also contain the pid and the creation time, so removing
-/// the counter when no node of the domain exists is harmless; it keeps `/dev/shm` clean.
-fn release_domain_if_unused(config: &Config) {
-    let mut any = false;
-    let listed = iceoryx2::node::Node::<ipc::Service>::list(config, |_| {
-        any = true;
-        CallbackProgression::Stop
-    });
-    if listed.is_err() || any {
-        return;
-    }
-    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
-    let suffix =
-        String::from_utf8_lossy(config.global.node.global_mgmt_suffix.as_bytes()).into_owned();
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-        return;
-    };
-    for entry in entries.flatten() {
-        let name = entry.file_name();
-        let name = name.to_string_lossy();
-        if name.starts_with(&prefix) && name.ends_with(&suffix) {
-            let _ = std::fs::remove_file(entry.path());
-        }
+        crate::sweep::release_domain_if_unused(&self.config);
     }
 }
 
@@ -245,6 +275,7 @@ impl Node {
 
     /// Joins arm `ns` as node `name` with explicit options.
     pub fn with_options(ns: &Namespace, name: &str, opts: NodeOptions) -> Result<Self, NodeError> {
+        init_logging();
         let config = domain_config(ns)?;
         let cleanup = if opts.cleanup_dead_nodes {
             scan_nodes(ns, &config, true)?.1
@@ -273,6 +304,11 @@ impl Node {
                 Ok(n) => break n,
                 Err(_) if attempt < 3 => {
                     attempt += 1;
+                    // A process killed while creating the domain's id counter leaves it half
+                    // made, which makes every id generation fail: sweep such leftovers.
+                    if attempt > 1 {
+                        crate::sweep::sweep_stale(&config, None);
+                    }
                     std::thread::sleep(Duration::from_millis(10));
                 }
                 Err(e) => {
@@ -347,9 +383,10 @@ impl Node {
         true
     }
 
-    /// True once a shutdown was requested (a signal, or [`Node::request_shutdown`]).
+    /// True once a shutdown was requested (a signal, or [`Node::request_shutdown`]); checks for
+    /// a pending signal without sleeping.
     pub fn shutdown_requested(&self) -> bool {
-        self.stop.get()
+        !self.wait(Duration::ZERO)
     }
 
     /// Makes [`Node::wait`] return `false` from now on, as if a signal had arrived.

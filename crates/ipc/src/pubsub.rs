@@ -106,6 +106,17 @@ impl<T: Message> Publisher<T> {
         self.factory.dynamic_config().number_of_subscribers()
     }
 
+    /// Connects subscribers that arrived since the last send and hands them the history (the
+    /// newest sample of a latest-value topic). Sending does this too; a publisher that stops
+    /// sending but should still serve late readers calls it now and then.
+    pub fn update_connections(&self) -> Result<(), SendError> {
+        use iceoryx2::port::update_connections::UpdateConnections as _;
+        self.port.update_connections().map_err(|e| SendError::Send {
+            service: self.name.clone(),
+            cause: format!("{e}"),
+        })
+    }
+
     /// Sends a copy of `value`, stamped with the next sequence number and the publish time.
     pub fn publish(&self, value: &T) -> Result<SendReport, SendError> {
         self.send(*value, None, |_| {})

@@ -57,34 +57,50 @@ fn retry<R, E: Copy>(
 pub(crate) fn pubsub<T: Message>(node: &Node, name: &str) -> Result<PubSubFactory<T>, OpenError> {
     let sname = service_name(name)?;
     let q: Qos = T::QOS;
-    let result = retry(
-        || {
-            node.inner
-                .service_builder(&sname)
-                .publish_subscribe::<T>()
-                .enable_safe_overflow(q.delivery == Delivery::LatestValue)
-                .history_size(q.history)
-                .subscriber_max_buffer_size(q.subscriber_buffer)
-                .subscriber_max_borrowed_samples(q.subscriber_borrowed)
-                .max_publishers(q.max_publishers)
-                .max_subscribers(q.max_subscribers)
-                .max_nodes(q.max_nodes)
-                .open_or_create()
-        },
-        |e| {
-            use PublishSubscribeCreateError as C;
-            use PublishSubscribeOpenError as O;
-            use PublishSubscribeOpenOrCreateError as E;
-            matches!(
-                e,
-                E::SystemInFlux
-                    | E::PublishSubscribeOpenError(O::IsMarkedForDestruction | O::HangsInCreation)
-                    | E::PublishSubscribeCreateError(
-                        C::AlreadyExists | C::IsBeingCreatedByAnotherInstance | C::HangsInCreation
-                    )
+    let attempt = || {
+        retry(
+            || {
+                node.inner
+                    .service_builder(&sname)
+                    .publish_subscribe::<T>()
+                    .enable_safe_overflow(q.delivery == Delivery::LatestValue)
+                    .history_size(q.history)
+                    .subscriber_max_buffer_size(q.subscriber_buffer)
+                    .subscriber_max_borrowed_samples(q.subscriber_borrowed)
+                    .max_publishers(q.max_publishers)
+                    .max_subscribers(q.max_subscribers)
+                    .max_nodes(q.max_nodes)
+                    .open_or_create()
+            },
+            |e| {
+                use PublishSubscribeCreateError as C;
+                use PublishSubscribeOpenError as O;
+                use PublishSubscribeOpenOrCreateError as E;
+                matches!(
+                    e,
+                    E::SystemInFlux
+                        | E::PublishSubscribeOpenError(O::IsMarkedForDestruction)
+                        | E::PublishSubscribeCreateError(
+                            C::AlreadyExists | C::IsBeingCreatedByAnotherInstance
+                        )
+                )
+            },
+        )
+    };
+    let mut result = attempt();
+    if result.as_ref().is_err_and(|e| {
+        matches!(
+            e,
+            PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                PublishSubscribeOpenError::HangsInCreation
+            ) | PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(
+                PublishSubscribeCreateError::HangsInCreation
             )
-        },
-    );
+        )
+    }) && remove_hung_service(node, &sname, MessagingPattern::PublishSubscribe)
+    {
+        result = attempt();
+    }
     result.map_err(|e| {
         use PublishSubscribeOpenError as O;
         use PublishSubscribeOpenOrCreateError as E;
@@ -132,30 +148,44 @@ pub(crate) fn wake_event(
     max_nodes: usize,
 ) -> Result<EventFactory, OpenError> {
     let sname = service_name(name)?;
-    let result = retry(
-        || {
-            node.inner
-                .service_builder(&sname)
-                .event()
-                .max_notifiers(max_notifiers)
-                .max_listeners(max_listeners)
-                .max_nodes(max_nodes)
-                .event_id_max_value(wake_id::MAX)
-                .notifier_dead_event(EventId::new(wake_id::PEER_DIED))
-                .open_or_create()
-        },
-        |e| {
-            use EventCreateError as C;
-            use EventOpenError as O;
-            use EventOpenOrCreateError as E;
-            matches!(
-                e,
-                E::SystemInFlux
-                    | E::EventOpenError(O::IsMarkedForDestruction | O::HangsInCreation)
-                    | E::EventCreateError(C::AlreadyExists | C::IsBeingCreatedByAnotherInstance)
-            )
-        },
-    );
+    let attempt = || {
+        retry(
+            || {
+                node.inner
+                    .service_builder(&sname)
+                    .event()
+                    .max_notifiers(max_notifiers)
+                    .max_listeners(max_listeners)
+                    .max_nodes(max_nodes)
+                    .event_id_max_value(wake_id::MAX)
+                    .notifier_dead_event(EventId::new(wake_id::PEER_DIED))
+                    .open_or_create()
+            },
+            |e| {
+                use EventCreateError as C;
+                use EventOpenError as O;
+                use EventOpenOrCreateError as E;
+                matches!(
+                    e,
+                    E::SystemInFlux
+                        | E::EventOpenError(O::IsMarkedForDestruction)
+                        | E::EventCreateError(
+                            C::AlreadyExists | C::IsBeingCreatedByAnotherInstance
+                        )
+                )
+            },
+        )
+    };
+    let mut result = attempt();
+    if result.as_ref().is_err_and(|e| {
+        matches!(
+            e,
+            EventOpenOrCreateError::EventOpenError(EventOpenError::HangsInCreation)
+        )
+    }) && remove_hung_service(node, &sname, MessagingPattern::Event)
+    {
+        result = attempt();
+    }
     result.map_err(|e| {
         use EventOpenError as O;
         use EventOpenOrCreateError as E;
@@ -217,36 +247,52 @@ pub(crate) fn rpc<Req: Message, Resp: Message>(
     q: &RpcQos,
 ) -> Result<RpcFactory<Req, Resp>, OpenError> {
     let sname = service_name(name)?;
-    let result = retry(
-        || {
-            node.inner
-                .service_builder(&sname)
-                .request_response::<Req, Resp>()
-                .enable_safe_overflow_for_requests(false)
-                .enable_safe_overflow_for_responses(false)
-                .max_clients(q.max_clients)
-                .max_servers(q.max_servers)
-                .max_active_requests_per_client(q.max_active_requests_per_client)
-                .max_response_buffer_size(q.max_response_buffer)
-                .max_borrowed_responses_per_pending_response(q.max_response_buffer)
-                .max_loaned_requests(2)
-                .max_nodes(q.max_nodes)
-                .open_or_create()
-        },
-        |e| {
-            use RequestResponseCreateError as C;
-            use RequestResponseOpenError as O;
-            use RequestResponseOpenOrCreateError as E;
-            matches!(
-                e,
-                E::SystemInFlux
-                    | E::RequestResponseOpenError(O::IsMarkedForDestruction | O::HangsInCreation)
-                    | E::RequestResponseCreateError(
-                        C::AlreadyExists | C::IsBeingCreatedByAnotherInstance | C::HangsInCreation
-                    )
+    let attempt = || {
+        retry(
+            || {
+                node.inner
+                    .service_builder(&sname)
+                    .request_response::<Req, Resp>()
+                    .enable_safe_overflow_for_requests(false)
+                    .enable_safe_overflow_for_responses(false)
+                    .max_clients(q.max_clients)
+                    .max_servers(q.max_servers)
+                    .max_active_requests_per_client(q.max_active_requests_per_client)
+                    .max_response_buffer_size(q.max_response_buffer)
+                    .max_borrowed_responses_per_pending_response(q.max_response_buffer)
+                    .max_loaned_requests(2)
+                    .max_nodes(q.max_nodes)
+                    .open_or_create()
+            },
+            |e| {
+                use RequestResponseCreateError as C;
+                use RequestResponseOpenError as O;
+                use RequestResponseOpenOrCreateError as E;
+                matches!(
+                    e,
+                    E::SystemInFlux
+                        | E::RequestResponseOpenError(O::IsMarkedForDestruction)
+                        | E::RequestResponseCreateError(
+                            C::AlreadyExists | C::IsBeingCreatedByAnotherInstance
+                        )
+                )
+            },
+        )
+    };
+    let mut result = attempt();
+    if result.as_ref().is_err_and(|e| {
+        matches!(
+            e,
+            RequestResponseOpenOrCreateError::RequestResponseOpenError(
+                RequestResponseOpenError::HangsInCreation
+            ) | RequestResponseOpenOrCreateError::RequestResponseCreateError(
+                RequestResponseCreateError::HangsInCreation
             )
-        },
-    );
+        )
+    }) && remove_hung_service(node, &sname, MessagingPattern::RequestResponse)
+    {
+        result = attempt();
+    }
     result.map_err(|e| {
         use RequestResponseOpenError as O;
         use RequestResponseOpenOrCreateError as E;
@@ -286,6 +332,12 @@ pub(crate) fn rpc<Req: Message, Resp: Message>(
             },
         }
     })
+}
+
+/// Repairs services that hang in creation (their creator was killed while creating them);
+/// see [`crate::sweep`]. True when something was repaired and opening is worth a retry.
+fn remove_hung_service(node: &Node, _name: &ServiceName, _pattern: MessagingPattern) -> bool {
+    crate::sweep::repair_hung_services(&node.config, Some(&node.inner))
 }
 
 pub(crate) fn type_name_of(detail: &TypeDetail) -> String {

@@ -86,6 +86,9 @@ enum Mode {
         /// Pause between commands [µs].
         #[arg(long, default_value_t = 0)]
         pause_us: u64,
+        /// After the burst, print the totals, wait for a line on stdin, send one more command.
+        #[arg(long)]
+        then_one_more: bool,
     },
     /// Receive commands in order; prints gaps and totals.
     ReceiveCommands {
@@ -100,6 +103,9 @@ enum Mode {
         /// Give up after this many seconds without a command.
         #[arg(long, default_value_t = 3.0)]
         idle: f64,
+        /// Do not read before a line arrives on stdin (lets the buffer fill up).
+        #[arg(long)]
+        hold: bool,
     },
     /// Serve planner requests: reply with q_goal scaled by 2 and the request id.
     PlannerServer {
@@ -148,8 +154,19 @@ fn out(v: serde_json::Value) {
     let _ = o.flush();
 }
 
-fn ready() {
-    out(json!({"ready": std::process::id()}));
+/// Says the ports exist; `cleaned` = dead nodes this node removed at start-up.
+fn ready(node: &Node) {
+    out(json!({
+        "ready": std::process::id(),
+        "cleaned": node.cleanup_on_start().cleaned.len(),
+    }));
+}
+
+/// Blocks until the test writes a line on stdin.
+fn wait_for_stdin_line() -> anyhow::Result<()> {
+    let mut line = String::new();
+    std::io::stdin().read_line(&mut line)?;
+    Ok(())
 }
 
 /// The state publish-state sends with sequence number `seq` (tests and the Python example
@@ -189,7 +206,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         } => {
             let node = Node::new(&ns, &format!("test-pub-{module}"))?;
             let publisher = node.publisher(&ns.module_state(module)?)?;
-            ready();
+            ready(&node);
             let period = Duration::from_secs_f64(1.0 / rate);
             let summary = node.run_cycle(&CycleOptions::new(period), |_| {
                 let seq = publisher.sequence() + 1;
@@ -198,7 +215,10 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
                 Ok::<_, pbt_ipc::SendError>(if done { Flow::Stop } else { Flow::Continue })
             })?;
             if linger {
-                while node.wait(Duration::from_millis(20)) {}
+                out(json!({"lingering": publisher.sequence()}));
+                while node.wait(Duration::from_millis(10)) {
+                    publisher.update_connections()?;
+                }
             }
             out(json!({"sent": publisher.sequence(), "reason": format!("{:?}", summary.reason)}));
         }
@@ -222,7 +242,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
                 ("waitset", Some(l)) => Some(waitset.attach_notification(l)?),
                 _ => None,
             };
-            ready();
+            ready(&node);
             let deadline = Instant::now() + Duration::from_secs_f64(timeout);
             let mut got = 0u64;
             loop {
@@ -273,14 +293,14 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
             let _sub = node
                 .subscriber(&topic)
                 .context("opening module state as v2")?;
-            ready();
+            ready(&node);
             out(json!({"opened": true}));
         }
         Mode::PublishStateV2 { module } => {
             let node = Node::new(&ns, "test-pub-v2")?;
             let topic = Topic::<ModuleStateV2>::custom(ns.module_state(module)?.name())?;
             let _pub = node.publisher(&topic)?;
-            ready();
+            ready(&node);
             while node.wait(Duration::from_millis(20)) {}
         }
         Mode::SendCommands {
@@ -288,10 +308,11 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
             count,
             subscribers,
             pause_us,
+            then_one_more,
         } => {
             let node = Node::new(&ns, &format!("test-cmd-tx-{module}"))?;
             let publisher = node.publisher(&ns.module_command(module)?)?;
-            ready();
+            ready(&node);
             let start = Instant::now();
             while publisher.subscribers() < subscribers {
                 if start.elapsed() > Duration::from_secs(20) || !node.wait(Duration::from_millis(5))
@@ -313,19 +334,36 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
             out(
                 json!({"sent": publisher.sequence(), "undelivered": publisher.undelivered_total()}),
             );
+            if then_one_more {
+                wait_for_stdin_line()?;
+                let r = publisher.publish(&ModuleCommand {
+                    module: module as u16,
+                    control: Control::Hold as u8,
+                    ..Default::default()
+                })?;
+                out(json!({
+                    "sent": r.sequence, "delivered": r.delivered,
+                    "undelivered": publisher.undelivered_total(),
+                }));
+            }
         }
         Mode::ReceiveCommands {
             module,
             expect,
             slow_ms,
             idle,
+            hold,
         } => {
             let node = Node::new(&ns, &format!("test-cmd-rx-{module}"))?;
             let sub = node.waking_subscriber(&ns.module_command(module)?)?;
-            ready();
+            ready(&node);
+            if hold {
+                wait_for_stdin_line()?;
+            }
             let mut last_seen = Instant::now();
             let mut last_seq = 0u64;
             let mut gap_reports = Vec::new();
+            let mut drained_reported = !hold;
             loop {
                 if let Some(c) = sub.next()? {
                     last_seen = Instant::now();
@@ -341,6 +379,11 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
                     }
                     continue;
                 }
+                if !drained_reported {
+                    // The buffer that filled while holding is read empty.
+                    out(json!({"drained": sub.stats().received}));
+                    drained_reported = true;
+                }
                 if last_seen.elapsed() > Duration::from_secs_f64(idle) {
                     break;
                 }
@@ -355,7 +398,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         Mode::PlannerServer { requests, timeout } => {
             let node = Node::new(&ns, "test-planner")?;
             let server = node.server(&ns.planner())?;
-            ready();
+            ready(&node);
             let deadline = Instant::now() + Duration::from_secs_f64(timeout);
             let mut served = 0;
             while served < requests {
@@ -386,7 +429,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         Mode::PlannerClient { requests, timeout } => {
             let node = Node::new(&ns, "test-planner-client")?;
             let client = node.client(&ns.planner())?;
-            ready();
+            ready(&node);
             let start = Instant::now();
             while client.servers() == 0 {
                 if start.elapsed() > Duration::from_secs_f64(timeout)
@@ -421,7 +464,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
             cycles,
         } => {
             let node = Node::new(&ns, &name)?;
-            ready();
+            ready(&node);
             let mut opts = CycleOptions::new(Duration::from_micros(period_us));
             opts.max_cycles = cycles;
             let summary =
