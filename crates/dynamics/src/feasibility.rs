@@ -337,6 +337,10 @@ pub struct TorqueMapRow {
     pub arm_within_rated: bool,
     /// Every active motor of the arm within peak torque.
     pub arm_within_peak: bool,
+    /// Largest payload `[kg]` the drive carrying θ lifts within rated (`None`: no limit; 0: not even unloaded).
+    pub drive_max_payload_rated_kg: Option<f64>,
+    /// Largest payload `[kg]` the drive carrying θ lifts within peak (`None`: no limit; 0: not even unloaded).
+    pub drive_max_payload_peak_kg: Option<f64>,
     /// Largest payload `[kg]` keeping every active motor within rated (`None`: no limit; 0: not even unloaded).
     pub max_payload_rated_kg: Option<f64>,
     /// Largest payload `[kg]` keeping every active motor within peak (`None`: no limit; 0: not even unloaded).
@@ -492,6 +496,12 @@ pub fn torque_map(
             drive_status: MotorStatus::of(!drive.is_empty(), drive_t, rated, peak),
             arm_within_rated: act().all(|k| m[k].abs() <= lim(k, false)),
             arm_within_peak: act().all(|k| m[k].abs() <= lim(k, true)),
+            drive_max_payload_rated_kg: max_payload(
+                drive.iter().map(|&k| (m0[k], m1[k] - m0[k], lim(k, false))),
+            ),
+            drive_max_payload_peak_kg: max_payload(
+                drive.iter().map(|&k| (m0[k], m1[k] - m0[k], lim(k, true))),
+            ),
             max_payload_rated_kg: max_payload(act().map(|k| (m0[k], m1[k] - m0[k], lim(k, false)))),
             max_payload_peak_kg: max_payload(act().map(|k| (m0[k], m1[k] - m0[k], lim(k, true)))),
         });
@@ -524,7 +534,7 @@ pub fn torque_map(
 
 fn fmt_payload(p: Option<f64>) -> String {
     match p {
-        None => "no limit".to_string(),
+        None => "any".to_string(),
         Some(p) => format!("{p:.2}"),
     }
 }
@@ -561,7 +571,7 @@ impl fmt::Display for TorqueMap {
         )?;
         writeln!(
             f,
-            "{:>8} {:>7} {:>11} {:>13} {:>6}  {:<10} {:>5} {:>14} {:>14}",
+            "{:>8} {:>7} {:>11} {:>13} {:>6}  {:<10} {:>5}  {:>21}  {:>21}",
             "θ [rad]",
             "θ [°]",
             "τ_θ [N·m]",
@@ -569,8 +579,8 @@ impl fmt::Display for TorqueMap {
             "use",
             "drive",
             "arm",
-            "max kg rated",
-            "max kg peak"
+            "lift kg rated / peak",
+            "arm kg rated / peak"
         )?;
         for r in &self.rows {
             let arm = if r.arm_within_rated {
@@ -582,7 +592,7 @@ impl fmt::Display for TorqueMap {
             };
             writeln!(
                 f,
-                "{:>8.3} {:>7.1} {:>11.3} {:>13.3} {:>5.0}%  {:<10} {:>5} {:>14} {:>14}",
+                "{:>8.3} {:>7.1} {:>11.3} {:>13.3} {:>5.0}%  {:<10} {:>5}  {:>21}  {:>21}",
                 r.theta_rad,
                 r.theta_rad.to_degrees(),
                 r.joint_torque_nm,
@@ -590,8 +600,16 @@ impl fmt::Display for TorqueMap {
                 100.0 * r.drive_rated_use,
                 r.drive_status.label(),
                 arm,
-                fmt_payload(r.max_payload_rated_kg),
-                fmt_payload(r.max_payload_peak_kg)
+                format!(
+                    "{} / {}",
+                    fmt_payload(r.drive_max_payload_rated_kg),
+                    fmt_payload(r.drive_max_payload_peak_kg)
+                ),
+                format!(
+                    "{} / {}",
+                    fmt_payload(r.max_payload_rated_kg),
+                    fmt_payload(r.max_payload_peak_kg)
+                )
             )?;
         }
         if self.over_rated.is_empty() {
