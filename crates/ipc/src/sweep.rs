@@ -200,7 +200,25 @@ fn remove_unborn_nodes(config: &Config) {
             }
         }
     }
+    // Monitor files whose node directory is gone (a cleaner killed half-way): a node's
+    // directory is made before its monitor, so these belong to no node.
+    for f in domain_files(&root, &prefix) {
+        let name = f
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let Some((id, _)) = name
+            .strip_prefix(&prefix)
+            .and_then(|rest| rest.split_once(&monitor))
+        else {
+            continue;
+        };
+        if id.parse::<u128>().is_ok() && !root.join(id).exists() && stale(config, &f) {
+            let _ = std::fs::remove_file(&f);
+        }
+    }
 }
+
 /// Removes the files of the arm's domain left in the directory of a dead node (after iceoryx2's
 /// own cleanup gave up on them).
 pub(crate) fn remove_orphans_of_dead_node(config: &Config, node_id: u128) {
