@@ -219,3 +219,28 @@ fn broken_plugins_are_refused_while_the_arm_holds() {
     assert_eq!(st.plugin.as_str(), "sim", "the sim kept driving");
     assert_eq!(st.swaps, 0);
 }
+
+#[test]
+fn watch_swaps_when_the_plugin_file_changes() {
+    let dir = std::env::temp_dir().join(format!("pbt-driver-watch-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("libpbt_plugin_dev.so");
+    std::fs::copy(lib("template"), &file).unwrap();
+    let mut h = Host::start_with("watch", &file, &["--watch"]);
+    assert_eq!(status(&h).plugin.as_str(), "template");
+    // A "rebuild": new content at the same path (a new file, as cargo writes it).
+    let tmp = dir.join("next.so");
+    std::fs::copy(lib("sim"), &tmp).unwrap();
+    std::fs::rename(&tmp, &file).unwrap();
+    let t0 = std::time::Instant::now();
+    while status(&h).plugin.as_str() != "sim" {
+        assert!(
+            t0.elapsed() < WAIT,
+            "no swap after the file changed\n{}",
+            h.log()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = h.latest();
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -41,6 +41,11 @@ q0 = [0.0, 0.6, 0.0, 0.6]
 impl Host {
     /// Starts a host for module 1 of a two-unit arm at θ = 0.6 (P) in a fresh namespace.
     pub fn start(test: &str, extra: &[&str]) -> Self {
+        Self::start_with(test, &lib("sim"), extra)
+    }
+
+    /// [`Host::start`] with another plugin library.
+    pub fn start_with(test: &str, plugin: &std::path::Path, extra: &[&str]) -> Self {
         let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
         let dir =
             std::env::temp_dir().join(format!("pbt-driver-test-{}-{test}", std::process::id()));
@@ -50,8 +55,6 @@ impl Host {
         let log = dir.join("host.log");
         let arm = format!("t{}-{}", std::process::id(), test.replace('_', "-"));
         let ns = Namespace::new(&arm).unwrap();
-        // The plugin must exist before the host is started (clear failure otherwise).
-        let sim = lib("sim");
         let child = Command::new(env!("CARGO_BIN_EXE_pbt-driver-host"))
             .args([
                 "--config",
@@ -61,7 +64,7 @@ impl Host {
                 "--namespace",
                 &arm,
             ])
-            .args(["--plugin", sim.to_str().unwrap()])
+            .args(["--plugin", plugin.to_str().unwrap()])
             .args(extra)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
