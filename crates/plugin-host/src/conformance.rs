@@ -23,7 +23,14 @@
 //! - `handover`: a second instance that takes over the first one's state reports the same
 //!   motor positions (within [`Suite::handover_tolerance`]) in its first read.
 //! - `no_leftovers`: after shutdown and destroy, the process has the threads and file
-//!   descriptors it had before.
+//!   descriptors it had before (so run one suite at a time per test binary).
+//!
+//! Another plugin runs it the same way from its own `tests/`: the CAN driver passes the config
+//! of its simulated bus (e.g. `example_config("transport = \"sim\"\n...")`) and, if its
+//! simulated motors move between the two instances, a looser
+//! [`Suite::handover_tolerance`]. The library must have been built (`cargo build --workspace`;
+//! `cargo test -p <plugin>` builds its own into `target/debug/deps`, where
+//! [`crate::built_plugin`] finds it).
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;

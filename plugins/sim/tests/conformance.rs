@@ -1,21 +1,17 @@
-//! The plugin conformance suite on the built shared library.
+//! The plugin conformance suite on the built shared library (one test: the suite counts the
+//! process's threads, so its runs must not overlap).
 
 #[test]
 fn sim_passes_the_conformance_suite() {
     let lib = pbt_plugin_host::built_plugin("sim").unwrap_or_else(|e| panic!("{e}"));
-    let config = pbt_plugin_host::conformance::example_config("seed = 1");
-    pbt_plugin_host::conformance::Suite::new(&lib, &config)
+    let plain = pbt_plugin_host::conformance::example_config("seed = 1");
+    pbt_plugin_host::conformance::Suite::new(&lib, &plain)
         .run()
         .assert_passed();
-}
-
-#[test]
-fn sim_with_noise_passes_too() {
-    let lib = pbt_plugin_host::built_plugin("sim").unwrap_or_else(|e| panic!("{e}"));
-    let config = pbt_plugin_host::conformance::example_config(
+    let noisy = pbt_plugin_host::conformance::example_config(
         "seed = 3\n[noise]\nposition_rad = 1e-5\nvelocity_rad_s = 1e-3\n",
     );
-    pbt_plugin_host::conformance::Suite::new(&lib, &config)
+    pbt_plugin_host::conformance::Suite::new(&lib, &noisy)
         .handover_tolerance(1e-3)
         .run()
         .assert_passed();
