@@ -247,9 +247,9 @@ impl SimDriver {
                 self.q, self.qd
             )));
         }
-        for j in 0..2 {
-            self.qd[j] += h * qdd[j];
-            self.q[j] += h * self.qd[j];
+        for ((q, qd), a) in self.q.iter_mut().zip(self.qd.iter_mut()).zip(qdd) {
+            *qd += h * a;
+            *q += h * *qd;
         }
         if locked {
             self.qd[1] = 0.0;
