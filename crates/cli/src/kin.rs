@@ -18,7 +18,7 @@ pub fn load_arm(args: &ArmArgs) -> Result<ArmSpec> {
 
 fn parse_modes(spec: &ArmSpec, modes: Option<&str>) -> Result<ModeString> {
     match modes {
-        None => Ok(spec.modes.clone()),
+        None => Ok(spec.modes),
         Some(m) => m.parse().with_context(|| format!("--modes {m:?}")),
     }
 }

@@ -3,10 +3,11 @@
 //!
 //! `cargo bench -p pbt-kinematics` (criterion groups, then a summary table).
 
-use criterion::{black_box, Criterion};
+use criterion::Criterion;
 use pbt_kinematics::{urdf, Arm, NumericIkOptions};
 use pbt_model::sampling::sample_configurations;
 use pbt_model::{ArmSpec, ModeString, Size, UnitSpec};
+use std::hint::black_box;
 use std::time::Instant;
 
 fn two() -> Arm {

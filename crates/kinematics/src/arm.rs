@@ -152,7 +152,7 @@ impl Arm {
     pub fn check(&self, q: &[f64], modes: &ModeString) -> Result<(), KinematicsError> {
         if modes.len() != self.spec.n_units() {
             return Err(KinematicsError::ModeCount {
-                modes: modes.clone(),
+                modes: *modes,
                 units: self.spec.n_units(),
             });
         }

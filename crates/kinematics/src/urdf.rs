@@ -94,8 +94,7 @@ impl Writer {
         parent: &str,
         child: &str,
         origin: &Pose,
-        axis: Option<&str>,
-        limit: Option<(f64, f64)>,
+        motion: Option<(&str, (f64, f64))>,
     ) {
         let _ = write!(
             self.out,
@@ -103,10 +102,10 @@ impl Writer {
             vec3(&origin.p),
             rpy(&origin.r)
         );
-        if let Some(a) = axis {
+        if let Some((a, _)) = motion {
             let _ = writeln!(self.out, "    <axis xyz=\"{a}\"/>");
         }
-        if let Some((lo, hi)) = limit {
+        if let Some((_, (lo, hi))) = motion {
             let _ = writeln!(
                 self.out,
                 "    <limit lower=\"{}\" upper=\"{}\" effort=\"100\" velocity=\"10\"/>",
@@ -159,23 +158,14 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
                 &parent,
                 &link,
                 &origin,
-                Some("0 0 1"),
-                Some((h.q_min[k], h.q_max[k])),
+                Some(("0 0 1", (h.q_min[k], h.q_max[k]))),
             );
             parent = link;
             origin = fixed;
         }
         let mount = origin.then(&Pose::from_isometry(&h.mount));
         w.link("u1_base", None);
-        w.joint(
-            "host_mount",
-            "fixed",
-            &parent,
-            "u1_base",
-            &mount,
-            None,
-            None,
-        );
+        w.joint("host_mount", "fixed", &parent, "u1_base", &mount, None);
     } else {
         w.link("u1_base", None);
         w.joint(
@@ -184,7 +174,6 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
             &parent,
             "u1_base",
             &Pose::identity(),
-            None,
             None,
         );
     }
@@ -200,7 +189,6 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
                 &base,
                 &Pose::identity(),
                 None,
-                None,
             );
         }
         w.link(&format!("u{n}_motor"), Some(&u.motor_body()));
@@ -210,8 +198,7 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
             &base,
             &format!("u{n}_motor"),
             &Pose::identity(),
-            Some("0 0 1"),
-            Some((u.phi_min, u.phi_max)),
+            Some(("0 0 1", (u.phi_min, u.phi_max))),
         );
         let top = format!("u{n}_motor_top");
         match mode {
@@ -226,7 +213,6 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
                     &top,
                     &tz(u.t),
                     None,
-                    None,
                 );
                 w.link(&format!("u{n}_mid"), None);
                 w.joint(
@@ -236,7 +222,6 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
                     &format!("u{n}_mid"),
                     &tz(u.l * c),
                     None,
-                    None,
                 );
                 w.link(&format!("u{n}_end"), None);
                 w.joint(
@@ -245,7 +230,6 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
                     &top,
                     &format!("u{n}_end"),
                     &tz(2.0 * u.l * c),
-                    None,
                     None,
                 );
             }
@@ -258,7 +242,6 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
                     &top,
                     &tz(u.t),
                     None,
-                    None,
                 );
                 w.link(&format!("u{n}_mid"), None);
                 w.joint(
@@ -268,7 +251,6 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
                     &format!("u{n}_mid"),
                     &tz(u.l),
                     None,
-                    None,
                 );
                 w.link(&format!("u{n}_upper"), Some(&u.upper_link_body()));
                 w.joint(
@@ -277,8 +259,7 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
                     &format!("u{n}_mid"),
                     &format!("u{n}_upper"),
                     &Pose::identity(),
-                    Some("0 1 0"),
-                    Some((-u.theta_max, u.theta_max)),
+                    Some(("0 1 0", (-u.theta_max, u.theta_max))),
                 );
                 w.link(&format!("u{n}_end"), None);
                 w.joint(
@@ -288,7 +269,6 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
                     &format!("u{n}_end"),
                     &tz(u.l),
                     None,
-                    None,
                 );
             }
         }
@@ -296,15 +276,7 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
     let last = format!("u{}_end", spec.n_units());
     let payload = Body::point(spec.payload, Vector3::zeros());
     w.link("ee", Some(&payload));
-    w.joint(
-        "ee_fix",
-        "fixed",
-        &last,
-        "ee",
-        &tz(spec.tool_offset),
-        None,
-        None,
-    );
+    w.joint("ee_fix", "fixed", &last, "ee", &tz(spec.tool_offset), None);
     w.out.push_str("</robot>\n");
     Ok(w.out)
 }

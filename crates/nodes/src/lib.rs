@@ -31,6 +31,19 @@ impl NodeArgs {
     }
 }
 
+/// The arm's measured joint state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointState {
+    /// Joint vector `[rad]`.
+    pub q: Vec<f64>,
+    /// Joint velocities `[rad/s]`.
+    pub qd: Vec<f64>,
+    /// Modes reported by the modules.
+    pub modes: ModeString,
+    /// `header.sequence` of each module state used.
+    pub seqs: Vec<u64>,
+}
+
 /// The newest state of every module, turned into the joint vector of the kinematics.
 #[derive(Debug, Clone)]
 pub struct ArmState {
@@ -50,7 +63,7 @@ impl ArmState {
     }
 
     /// q, q̇, the modes and the source sequence numbers, once every module reported.
-    pub fn joint_state(&self) -> Option<(Vec<f64>, Vec<f64>, ModeString, Vec<u64>)> {
+    pub fn joint_state(&self) -> Option<JointState> {
         let mut q = self.host_q.clone();
         let mut qd = vec![0.0; q.len()];
         let mut modes = Vec::with_capacity(self.modules.len());
@@ -64,7 +77,12 @@ impl ArmState {
             modes.push(s.mode().unwrap_or(Mode::Prismatic));
             seqs.push(s.header.sequence);
         }
-        Some((q, qd, ModeString::new(modes).ok()?, seqs))
+        Some(JointState {
+            q,
+            qd,
+            modes: ModeString::new(modes).ok()?,
+            seqs,
+        })
     }
 
     /// Newest stamp over the modules `[ns]`.

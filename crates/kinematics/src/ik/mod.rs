@@ -157,7 +157,7 @@ impl Arm {
         }
         let (pose, j) = self.jacobian_fixed(&q, modes.modes());
         IkSolution {
-            modes: modes.clone(),
+            modes: *modes,
             residual_m: (pose.p - target).norm(),
             manipulability: crate::manipulability_of(&(j * j.transpose())),
             q,

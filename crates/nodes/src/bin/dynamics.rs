@@ -78,9 +78,10 @@ fn run(args: Args) -> Result<()> {
                 r.last = Some((t, cmd.phi_rate_rad_s, cmd.theta_rate_rad_s));
             }
         }
-        let Some((_, qd, _, seqs)) = arm_state.joint_state() else {
+        let Some(js) = arm_state.joint_state() else {
             return Ok(false);
         };
+        let (qd, seqs) = (js.qd, js.seqs);
         let Ok(modes) = ModeString::from_bits(kin.modes, n) else {
             return Ok(false);
         };

@@ -49,9 +49,10 @@ fn run(args: Args) -> Result<()> {
                 fresh = true;
             }
         }
-        let Some((q, _qd, modes, seqs)) = state.joint_state().filter(|_| fresh) else {
+        let Some(js) = state.joint_state().filter(|_| fresh) else {
             return Ok(false);
         };
+        let (q, modes, seqs) = (js.q, js.modes, js.seqs);
         let mut msg = ArmKinematics {
             n_units: spec.n_units() as u8,
             n_joints: q.len().min(MAX_JOINTS) as u8,

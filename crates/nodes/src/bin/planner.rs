@@ -140,7 +140,7 @@ fn run(args: Args) -> Result<()> {
         // Planning requests.
         while let Some(req) = server.try_next()? {
             let r = *req.request();
-            let reply = plan(&planner, &r, measured.as_ref().map(|(q, _, m, _)| (q.as_slice(), *m)), n_units, &mut next_id);
+            let reply = plan(&planner, &r, measured.as_ref().map(|js| (js.q.as_slice(), js.modes)), n_units, &mut next_id);
             req.reply(&reply)?;
         }
         // Trajectories to execute.
@@ -158,9 +158,10 @@ fn run(args: Args) -> Result<()> {
                 active = Some(Active { id: seg.trajectory_id, segments: segs, index: 0, t_ns: 0, clutch_wait_ns: 0, max_error: 0.0 });
             }
         }
-        let Some((q_meas, _, modes_meas, _)) = measured else {
+        let Some(js) = measured else {
             return Ok(Flow::Continue);
         };
+        let (q_meas, modes_meas) = (js.q, js.modes);
         if hold.is_none() {
             hold = Some((q_meas.clone(), modes_meas));
         }
