@@ -21,8 +21,10 @@
 #![deny(missing_docs)]
 
 mod quintic;
+mod torque;
 
 pub use quintic::{rest_to_rest_duration, Quintic};
+pub use torque::MotorTorqueLimit;
 
 use nalgebra::Vector3;
 use pbt_kinematics::{Arm, IkError, IkSolution, NumericIkOptions};

@@ -285,3 +285,52 @@ proptest! {
         prop_assert!((fk_end - fk_goal).norm() < 1e-9);
     }
 }
+
+#[test]
+fn motor_torque_limit_stretches_a_fast_move_of_a_heavy_payload() {
+    // An 8 kg payload swung fast in BB: the planner slows down until every motor is within peak.
+    let mut spec = ArmSpec::demo_two_units();
+    spec.payload = 8.0;
+    for u in &mut spec.units {
+        u.theta_rate_max = 20.0;
+        u.phi_rate_max = 20.0;
+    }
+    let limit = pbt_planning::MotorTorqueLimit::new(&spec).unwrap();
+    let mut p = Planner::new(Arm::new(&spec)).with_torque_limit(limit);
+    p.options.acceleration = 200.0;
+    p.options.velocity_scale = 1.0;
+    let start = State {
+        q: vec![0.0, 0.0, 0.0, 0.0],
+        modes: m("BB"),
+    };
+    let traj = p
+        .plan(
+            &start,
+            &Goal::Joint {
+                q: vec![0.0, 1.2, 0.0, 1.0],
+                modes: m("BB"),
+            },
+        )
+        .unwrap();
+    assert!(traj.time_scale > 1.0, "the fast move must be slowed down");
+    let check = pbt_planning::MotorTorqueLimit::new(&spec).unwrap();
+    for k in 0..=400 {
+        let s = traj.sample(traj.duration() * f64::from(k) / 400.0);
+        assert!(check.load(&s.q, &s.qd, &s.qdd, &s.modes) <= 1.0 + 1e-6);
+    }
+    // Holding 30 kg straight out is beyond the motors whatever the speed.
+    let mut heavy = ArmSpec::demo_two_units();
+    heavy.payload = 30.0;
+    let p = Planner::new(Arm::new(&heavy))
+        .with_torque_limit(pbt_planning::MotorTorqueLimit::new(&heavy).unwrap());
+    let e = p
+        .plan(
+            &start,
+            &Goal::Joint {
+                q: vec![0.0, 1.5, 0.0, 0.0],
+                modes: m("BB"),
+            },
+        )
+        .unwrap_err();
+    assert!(matches!(e, PlanError::Torque { .. }), "{e}");
+}

@@ -93,7 +93,8 @@ fn run(args: Args) -> Result<()> {
     let (spec, ns) = args.node.load()?;
     let node = pbt_ipc::Node::new(&ns, "planner")?;
     let arm = Arm::new(&spec);
-    let planner = Planner::new(arm.clone());
+    let planner =
+        Planner::new(arm.clone()).with_torque_limit(pbt_planning::MotorTorqueLimit::new(&spec)?);
     let n_units = spec.n_units();
     let host = spec.host_dof();
     let states = module_state_subscribers(&node, &ns, n_units)?;
