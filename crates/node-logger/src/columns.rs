@@ -437,7 +437,14 @@ pub fn log_clear(rec: &RecordingStream, path: &str, t: RowTime) -> Result<(), Lo
 
 /// The index columns of a single row.
 pub fn index_of(t: RowTime) -> [TimeColumn; 2] {
+    index_of_rows(&[t])
+}
+
+/// The index columns of several rows.
+pub fn index_of_rows(times: &[RowTime]) -> [TimeColumn; 2] {
     let mut i = Index::default();
-    i.push(t);
+    for &t in times {
+        i.push(t);
+    }
     i.take()
 }

@@ -60,6 +60,7 @@ pub struct Geometry {
     frames: BTreeMap<String, TransformSeries>,
     trail: VecDeque<[f32; 3]>,
     trail_cap: usize,
+    trail_rows: Vec<(RowTime, Vec<[f32; 3]>)>,
     frames_logged: u64,
     refused: u64,
     last_refusal: Option<String>,
@@ -84,6 +85,7 @@ impl Geometry {
             frames: BTreeMap::new(),
             trail: VecDeque::with_capacity(trail_cap),
             trail_cap,
+            trail_rows: Vec::new(),
             frames_logged: 0,
             refused: 0,
             last_refusal: None,
@@ -241,7 +243,7 @@ impl Geometry {
                 },
             );
             if f.name == FrameName::EndEffector {
-                self.push_trail(rec, t, f32s(&f.pose.p))?;
+                self.push_trail(t, f32s(&f.pose.p));
             }
             parent_path = path;
             parent_pose = f.pose;
@@ -249,27 +251,40 @@ impl Geometry {
         Ok(())
     }
 
-    fn push_trail(
-        &mut self,
-        rec: &RecordingStream,
-        t: RowTime,
-        p: [f32; 3],
-    ) -> Result<(), LogError> {
+    fn push_trail(&mut self, t: RowTime, p: [f32; 3]) {
         if self.trail.len() == self.trail_cap {
             self.trail.pop_front();
         }
         self.trail.push_back(p);
         if self.frames_logged % self.opts.trail_every.max(1) == 0 && self.trail.len() >= 2 {
-            let strip: Vec<[f32; 3]> = self.trail.iter().copied().collect();
-            let columns = rerun::LineStrips3D::new([strip])
-                .with_radii([0.002f32])
-                .with_colors([rerun::Color::from_rgb(220, 60, 160)])
-                .columns_of_unit_batches()
-                .map_err(|e| LogError::rerun(entity::EE_TRAIL, e))?;
-            rec.send_columns(entity::EE_TRAIL, crate::columns::index_of(t), columns)
-                .map_err(|e| LogError::rerun(entity::EE_TRAIL, e))?;
+            self.trail_rows
+                .push((t, self.trail.iter().copied().collect()));
         }
-        Ok(())
+    }
+
+    fn flush_trail(&mut self, rec: &RecordingStream) -> Result<(), LogError> {
+        if self.trail_rows.is_empty() {
+            return Ok(());
+        }
+        let rows = std::mem::take(&mut self.trail_rows);
+        let n = rows.len();
+        let mut times = Vec::with_capacity(n);
+        let mut strips = Vec::with_capacity(n);
+        for (t, strip) in rows {
+            times.push(t);
+            strips.push(strip);
+        }
+        let columns = rerun::LineStrips3D::new(strips)
+            .with_radii(std::iter::repeat_n(0.002f32, n))
+            .with_colors(std::iter::repeat_n(rerun::Color::from_rgb(220, 60, 160), n))
+            .columns_of_unit_batches()
+            .map_err(|e| LogError::rerun(entity::EE_TRAIL, e))?;
+        rec.send_columns(
+            entity::EE_TRAIL,
+            crate::columns::index_of_rows(&times),
+            columns,
+        )
+        .map_err(|e| LogError::rerun(entity::EE_TRAIL, e))
     }
 
     /// Hands every buffered transform to rerun.
@@ -280,7 +295,7 @@ impl Geometry {
         for s in self.frames.values_mut() {
             s.flush(rec)?;
         }
-        Ok(())
+        self.flush_trail(rec)
     }
 
     /// Transform rows per entity path (flushed or buffered), for statistics and tests.

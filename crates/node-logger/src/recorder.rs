@@ -4,6 +4,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use pbt_ipc::SeqStatus;
 use pbt_kinematics::Arm;
@@ -37,7 +38,6 @@ struct ModuleSeries {
     cmd_mode_request: StateSeries,
     torque_joint: ScalarSeries,
     torque_motor: ScalarSeries,
-    torque_margin: ScalarSeries,
     torque_limit: ScalarSeries,
     restarts: ScalarSeries,
     missed: ScalarSeries,
@@ -47,6 +47,7 @@ struct ModuleSeries {
     restarts_n: u64,
     missed_n: u64,
     last_state: Option<ModuleState>,
+    last_seen: Option<Instant>,
     last_dynamics: Option<RowTime>,
 }
 
@@ -96,7 +97,6 @@ impl ModuleSeries {
                 false,
             ),
             torque_motor: ScalarSeries::new(m("torque/motor"), &names, Rate::Full, false),
-            torque_margin: ScalarSeries::new(m("torque/motor_margin"), &names, Rate::Full, false),
             torque_limit: ScalarSeries::new(
                 m("torque/motor_limit"),
                 &names
@@ -122,11 +122,12 @@ impl ModuleSeries {
             restarts_n: 0,
             missed_n: 0,
             last_state: None,
+            last_seen: None,
             last_dynamics: None,
         }
     }
 
-    fn scalars(&mut self) -> [&mut ScalarSeries; 14] {
+    fn scalars(&mut self) -> [&mut ScalarSeries; 13] {
         [
             &mut self.q,
             &mut self.q_rate,
@@ -138,7 +139,6 @@ impl ModuleSeries {
             &mut self.cmd_torque_ff,
             &mut self.torque_joint,
             &mut self.torque_motor,
-            &mut self.torque_margin,
             &mut self.torque_limit,
             &mut self.restarts,
             &mut self.missed,
@@ -428,7 +428,6 @@ impl Recorder {
                 &m.cmd_torque_ff,
                 &m.torque_joint,
                 &m.torque_motor,
-                &m.torque_margin,
             ] {
                 add(s);
             }
@@ -625,23 +624,26 @@ impl Recorder {
             );
         }
         m.last_state = Some(*s);
-        if self.geometry.due(t.stamp_ns) && self.triggers_geometry(i, t.stamp_ns) {
+        let now = Instant::now();
+        m.last_seen = Some(now);
+        if self.geometry.due(t.stamp_ns) && self.triggers_geometry(i, now) {
             self.emit_geometry(t)?;
         }
         Ok(())
     }
 
-    /// 3D frames are triggered by the lowest-numbered module that is publishing (its newest
-    /// sample no older than two 3D periods): normally module 1, so that a frame's `stamp` and
-    /// `seq` are those of one module-1 sample, whatever order the topics are read in.
-    fn triggers_geometry(&self, index: usize, stamp_ns: i64) -> bool {
-        let fresh_after = stamp_ns - 2 * self.geometry.period_ns();
-        let first_fresh = self.modules.iter().position(|m| {
-            m.last_state.is_some_and(|s| {
-                i64::try_from(s.header.stamp_ns).unwrap_or(i64::MAX) >= fresh_after
+    /// 3D frames are triggered by the lowest-numbered module that is publishing (a sample
+    /// taken within the last 0.5 s of the logger's clock): normally module 1, so that a frame's
+    /// `stamp` and `seq` are those of one module-1 sample, whatever order the topics are read
+    /// in and however the publishers stall. The fallback keeps the 3D view alive when module 1's
+    /// driver is down.
+    fn triggers_geometry(&self, index: usize, now: Instant) -> bool {
+        let first_alive = self.modules.iter().position(|m| {
+            m.last_seen.is_some_and(|seen| {
+                now.saturating_duration_since(seen) < Duration::from_millis(500)
             })
         });
-        first_fresh.is_none_or(|f| f == index)
+        first_alive.is_none_or(|f| f == index)
     }
 
     /// Logs a 3D frame at `at` (the triggering sample's stamp and sequence number) from the newest
@@ -732,7 +734,6 @@ impl Recorder {
             }
             let n = m.motor_names.len().min(MAX_MOTORS);
             m.torque_motor.push(rec, t, &d.motor_torque_nm[i][..n])?;
-            m.torque_margin.push(rec, t, &d.motor_margin[i][..n])?;
             m.last_dynamics = Some(t);
         }
         Ok(())

@@ -45,14 +45,19 @@ def main(rrd, published, summary):
 
     n = pub["modules"]
     frames = "/world/arm/frames" + "".join(f"/u{k}/motor_top/mid/unit_end" for k in range(1, n + 1))
-    required = {"/world", "/events", "/arm/ee_position", "/arm/manipulability",
-                "/arm/min_torque_margin", "/world/arm/ee_trail", frames + "/ee",
+    full = not pub["states_only"]
+    required = {"/world", "/world/arm/ee_trail", frames + "/ee",
                 f"/nodes/{pub['node_name']}/jitter_us", f"/nodes/{pub['node_name']}/missed_cycles",
                 "/nodes/logger/jitter_us", "/logger/dropped", "/logger/lag_ms"}
+    if full:
+        required |= {"/events", "/arm/ee_position", "/arm/manipulability", "/arm/min_torque_margin"}
     for k in range(1, n + 1):
-        for leaf in ["q", "q_rate", "motor_current", "motor_temperature", "mode", "clutch",
-                     "fault_flags", "cmd/q", "cmd/q_rate", "cmd/torque_ff", "cmd/control",
-                     "torque/joint", "torque/motor", "torque/motor_margin", "torque/motor_limit"]:
+        leaves = ["q", "q_rate", "motor_current", "motor_temperature", "mode", "clutch",
+                  "fault_flags"]
+        if full:
+            leaves += ["cmd/q", "cmd/q_rate", "cmd/torque_ff", "cmd/control", "torque/joint",
+                       "torque/motor", "torque/motor_limit"]
+        for leaf in leaves:
             required.add(f"/modules/{k}/{leaf}")
         for leaf in ["motor", "rod1", "rod4", "half_link1", "half_link2"]:
             required.add(f"/world/arm/links/u{k}/{leaf}")
@@ -92,9 +97,10 @@ def main(rrd, published, summary):
         modes = [x[0] for x in rows(f"/modules/{k}/mode")[f"/modules/{k}/mode:StateChange:state"]]
         if modes != pub["mode_changes"][str(k)]:
             fail(f"module {k}: mode lane {modes}, published {pub['mode_changes'][str(k)]}")
-        cmds = len(rows(f"/modules/{k}/cmd/q"))
-        if cmds + summ["missed"][1] < pub["commands"][str(k)] or cmds > pub["commands"][str(k)]:
-            fail(f"module {k}: {cmds} command rows, {pub['commands'][str(k)]} published")
+        if full:
+            cmds, sent_cmds = len(rows(f"/modules/{k}/cmd/q")), pub["commands"][str(k)]
+            if cmds + summ["missed"][1] < sent_cmds or cmds > sent_cmds:
+                fail(f"module {k}: {cmds} command rows, {sent_cmds} published")
     if total_rows + missed_states != total_pub:
         fail(f"{total_rows} state rows + {missed_states} reported missed != {total_pub} published")
     if missed_states > 0.05 * total_pub:
@@ -102,7 +108,7 @@ def main(rrd, published, summary):
     if summ["dropped"] != 0:
         print(f"check_rrd: note: the logger dropped {summ['dropped']} samples (queue full)")
 
-    for path, key, kind in [("/arm/manipulability", "kinematics", 2), ("/modules/1/torque/joint", "dynamics", 3)]:
+    for path, key, kind in [("/arm/manipulability", "kinematics", 2), ("/modules/1/torque/joint", "dynamics", 3)] * full:
         m = len(rows(path))
         if m + summ["missed"][kind] != pub[key]:
             fail(f"{path}: {m} rows + {summ['missed'][kind]} missed, {pub[key]} published")
@@ -119,22 +125,27 @@ def main(rrd, published, summary):
             due = due + period if due is not None and due + period > stamp else stamp + period
     top = rows("/world/arm/frames/u1/motor_top")
     got = list(zip(top["seq"].tolist(), ns(top["stamp"])))
-    if missed_states == 0 and got != expect:
-        fail(f"u1/motor_top frame: {len(got)} rows, expected {len(expect)} at 50 Hz of sample "
-             f"time (first {got[:3]} vs {expect[:3]})")
+    if missed_states == 0 and summ["geometry_frames"] != len(expect):
+        fail(f"{summ['geometry_frames']} 3D frames logged, {len(expect)} expected at "
+             f"{GEOMETRY_HZ} Hz of sample time")
+    # Transforms are logged on change: a frame whose pose did not move (φ1 at a turning point,
+    # symmetric around two 3D frames) has no row there.
+    if not set(got) <= set(expect) or len(got) < 0.95 * len(expect):
+        extra = sorted(set(got) - set(expect))[:3]
+        fail(f"u1/motor_top frame: {len(got)} rows for {len(expect)} 3D frames at "
+             f"{GEOMETRY_HZ} Hz of sample time (not at a 3D frame: {extra})")
     ee_rows = len(rows(frames + "/ee"))
     if not 1 <= ee_rows < len(expect) // 2:
         fail(f"end-effector frame: {ee_rows} rows; it is fixed to its parent (on-change logging)")
-    if summ["geometry_frames"] != len(got) and missed_states == 0:
-        fail(f"{summ['geometry_frames']} 3D frames reported, {len(got)} ee rows")
 
     # Static geometry with the units' radii; rods only before the switch, half-links after.
     static = store.reader(index=None, contents="/world/arm/links/**").to_pandas()
     radii = {c: static[c].iloc[0] for c in static.columns if c.endswith("Capsules3D:radii")
              and static[c].iloc[0] is not None}
-    r1 = radii.get("/world/arm/links/u1/motor:Capsules3D:radii")
-    if r1 is None or abs(float(r1[0]) - 0.04) > 1e-6:
-        fail(f"u1 motor capsule radius {r1}, the large unit's radius is 0.04 m")
+    for k in range(1, n + 1):
+        r = radii.get(f"/world/arm/links/u{k}/motor:Capsules3D:radii")
+        if r is None or abs(float(r[0]) - pub["radii"][k - 1]) > 1e-6:
+            fail(f"u{k} motor capsule radius {r}, the unit's radius is {pub['radii'][k - 1]} m")
     rod = rows("/world/arm/links/u1/rod1")
     half = rows("/world/arm/links/u1/half_link1")
     hl = half.dropna(subset=["/world/arm/links/u1/half_link1:Capsules3D:lengths"])
@@ -151,11 +162,11 @@ def main(rrd, published, summary):
     if not clear_cols or ns(tomb.dropna(subset=clear_cols[:1])["stamp"])[-1] != first_b:
         fail(f"rod1 is not cleared at the switch ({clear_cols})")
 
-    events = rows("/events")
-    texts = [t[0] for t in events["/events:TextLog:text"]]
+    events = rows("/events") if "/events" in entities else None
+    texts = [t[0] for t in events["/events:TextLog:text"]] if events is not None else []
     if len(texts) < len(pub["events"]):
         fail(f"{len(texts)} event lines, {len(pub['events'])} events published")
-    for needle in ["mode_switch_done", "fault", "fault cleared", "replay started"]:
+    for needle in ["mode_switch_done", "fault", "fault cleared", "replay started"] * full:
         if not any(needle in t for t in texts):
             fail(f"no event line contains {needle!r}: {texts}")
 

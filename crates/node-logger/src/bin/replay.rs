@@ -326,6 +326,8 @@ fn run(args: Args) -> anyhow::Result<()> {
             "dynamics": sent.dynamics,
             "events": sent.events,
             "node_name": args.name,
+            "states_only": states_only,
+            "radii": spec.units.iter().map(|u| u.radius).collect::<Vec<_>>(),
         });
         std::fs::write(path, v.to_string())
             .with_context(|| format!("writing {}", path.display()))?;
