@@ -41,6 +41,7 @@ LAYERS = {
     "pbt-cli": 4,
     "pbt-ipc-bench": 4,
     "pbt-e2e": 4,
+    "pbt-pipeline-bench": 4,
 }
 
 MATH = {"pbt-model", "pbt-kinematics", "pbt-dynamics", "pbt-planning"}
