@@ -177,8 +177,10 @@ fn spawn_viewer() -> Result<String, SinkError> {
     if cfg!(target_os = "linux") && !display_present() {
         return Err(SinkError::NoDisplay);
     }
+    // rerun's own wait for the port would debug-assert (panic) in debug builds when the viewer
+    // dies before it listens: wait here instead, watching the process.
     let opts = rerun::SpawnOptions {
-        wait_for_bind: true,
+        wait_for_bind: false,
         hide_welcome_screen: true,
         ..Default::default()
     };
@@ -191,24 +193,38 @@ fn spawn_viewer() -> Result<String, SinkError> {
         },
     })?;
     let url = format!("rerun+http://127.0.0.1:{}/proxy", info.port);
-    if let Some(pid) = info.child_pid {
-        // A viewer without a usable display starts, then exits: watch it for a moment.
-        let until = Instant::now() + Duration::from_millis(1500);
-        while Instant::now() < until {
-            if !alive(pid) {
-                return Err(SinkError::ViewerDied {
-                    pid,
-                    what: "exited right after starting".into(),
-                });
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        probe(&url).map_err(|_| SinkError::ViewerDied {
-            pid,
-            what: format!("does not listen on port {}", info.port),
-        })?;
-    } else {
+    let Some(pid) = info.child_pid else {
+        // An already running viewer on that port took the stream.
         probe(&url)?;
+        return Ok(url);
+    };
+    let died = |what: &str| SinkError::ViewerDied {
+        pid,
+        what: what.to_string(),
+    };
+    let until = Instant::now() + Duration::from_secs(15);
+    loop {
+        if !alive(pid) {
+            return Err(died("exited right after starting"));
+        }
+        if probe(&url).is_ok() {
+            break;
+        }
+        if Instant::now() >= until {
+            return Err(died(&format!(
+                "does not listen on port {} after 15 s",
+                info.port
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // A viewer can listen first and fail to open its window a moment later.
+    let until = Instant::now() + Duration::from_millis(1500);
+    while Instant::now() < until {
+        if !alive(pid) {
+            return Err(died("exited right after starting"));
+        }
+        std::thread::sleep(Duration::from_millis(100));
     }
     Ok(url)
 }

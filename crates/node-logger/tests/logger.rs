@@ -170,25 +170,34 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// Replays `seconds` of a `config` arm at `rate` into the logger and checks the recording.
-fn record_and_check(tag: &str, config_name: &str, seconds: f64, rate: f64) -> serde_json::Value {
+struct Recorded {
+    ns: String,
+    dir: PathBuf,
+    rrd: PathBuf,
+    published: PathBuf,
+    summary_path: PathBuf,
+    summary: serde_json::Value,
+}
+
+/// Replays `seconds` of a `config_name` arm at `rate` into a logger started with `extra` args
+/// (and `--save <dir>/run.rrd`).
+fn record(tag: &str, config_name: &str, seconds: f64, rate: f64, extra: &[&str]) -> Recorded {
     let (ns, dir) = unique(tag);
     let rrd = dir.join("run.rrd");
     let published = dir.join("published.json");
     let cfg = config(config_name);
     let cfg = cfg.to_str().unwrap();
-    let mut logger = Proc::start(
-        LOGGER,
-        &[
-            "--config",
-            cfg,
-            "--namespace",
-            &ns,
-            "--save",
-            rrd.to_str().unwrap(),
-            "--json",
-        ],
-    );
+    let mut args = vec![
+        "--config",
+        cfg,
+        "--namespace",
+        &ns,
+        "--save",
+        rrd.to_str().unwrap(),
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let mut logger = Proc::start(LOGGER, &args);
     logger.wait_for("ready", Duration::from_secs(60));
     let replay = Proc::start(
         REPLAY,
@@ -223,20 +232,104 @@ fn record_and_check(tag: &str, config_name: &str, seconds: f64, rate: f64) -> se
         .clone();
     let summary_path = dir.join("summary.json");
     std::fs::write(&summary_path, &summary).unwrap();
-    python_checks(&rrd, &published, &summary_path);
-    let left = shm_left(&ns);
-    assert!(left.is_empty(), "shared memory left behind: {left:?}");
-    let v: serde_json::Value = serde_json::from_str(&summary).unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
-    v
+    Recorded {
+        summary: serde_json::from_str(&summary).unwrap(),
+        ns,
+        dir,
+        rrd,
+        published,
+        summary_path,
+    }
 }
 
 #[test]
 fn replayed_two_module_run_is_recorded_and_reads_back() {
-    let v = record_and_check("two", "two_module_arm.toml", 3.0, 1000.0);
-    let s = &v["summary"];
-    assert_eq!(s["dropped"], 0, "{v}");
+    let r = record("two", "two_module_arm.toml", 3.0, 1000.0, &[]);
+    python_checks(&r.rrd, &r.published, &r.summary_path);
+    let left = shm_left(&r.ns);
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+    let s = &r.summary["summary"];
+    assert_eq!(s["dropped"], 0, "{s}");
     assert!(s["file_bytes"].as_u64().unwrap() > 0);
+    let _ = std::fs::remove_dir_all(&r.dir);
+}
+
+/// `--connect` to a running rerun (here `rerun --port P --save FILE`, the receiving end without a
+/// window) while also saving: both recordings read back the same.
+#[test]
+fn streams_to_a_running_viewer_and_saves_at_once() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap();
+    let (_, vdir) = unique("viewer");
+    let received = vdir.join("viewer.rrd");
+    let mut viewer = Command::new("rerun")
+        .args([
+            "--port",
+            &port.to_string(),
+            "--save",
+            received.to_str().unwrap(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the `rerun` command (pip install \"rerun-sdk[datafusion]==0.36.3\") is needed");
+    let until = Instant::now() + Duration::from_secs(60);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < until, "rerun did not listen on {port}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let r = record(
+        "conn",
+        "two_module_arm.toml",
+        3.0,
+        1000.0,
+        &["--connect", &url],
+    );
+    let _ = Command::new("kill")
+        .args(["-INT", &viewer.id().to_string()])
+        .status();
+    let until = Instant::now() + Duration::from_secs(60);
+    while viewer.try_wait().unwrap().is_none() {
+        if Instant::now() > until {
+            let _ = viewer.kill();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = viewer.wait();
+    python_checks(&r.rrd, &r.published, &r.summary_path);
+    python_checks(&received, &r.published, &r.summary_path);
+    let _ = std::fs::remove_dir_all(&r.dir);
+    let _ = std::fs::remove_dir_all(&vdir);
+}
+
+#[test]
+fn spawning_a_viewer_that_cannot_open_a_window_is_a_clear_error() {
+    // With `rerun` on PATH the viewer starts and dies (no X server at :99); without it the
+    // executable is missing. Either way: exit code 2 and a message, never a panic or a hang.
+    let (ns, dir) = unique("badx");
+    let start = Instant::now();
+    let out = Command::new(LOGGER)
+        .args([
+            "--config",
+            config("single_large.toml").to_str().unwrap(),
+            "--namespace",
+            &ns,
+        ])
+        .arg("--spawn")
+        .env("DISPLAY", ":99")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("pbt-logger: error: --spawn"), "{err}");
+    assert!(err.contains("--save"), "{err}");
+    assert!(start.elapsed() < Duration::from_secs(60), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

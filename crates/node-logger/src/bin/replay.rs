@@ -212,7 +212,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         let mut modes = Vec::with_capacity(n);
         for k in 1..=n {
             let m = motion(k, tau, args.seconds);
-            let state = module_state(&spec, k, &m, count);
+            let state = module_state(&spec, k, &m, count, total_cycles);
             pubs.states[k - 1].publish_stamped(&state, stamp)?;
             let seq = pubs.states[k - 1].sequence();
             sent.states
@@ -351,7 +351,7 @@ fn send_event(
     Ok(())
 }
 
-fn module_state(spec: &ArmSpec, k: usize, m: &Motion, count: u64) -> ModuleState {
+fn module_state(spec: &ArmSpec, k: usize, m: &Motion, count: u64, total: u64) -> ModuleState {
     let u = &spec.units[k - 1];
     let n_motors = (1 + u.motors.linear.len() + u.motors.bending.len()).min(MAX_MOTORS);
     let mut motors = [MotorState::default(); MAX_MOTORS];
@@ -383,8 +383,8 @@ fn module_state(spec: &ArmSpec, k: usize, m: &Motion, count: u64) -> ModuleState
         motors,
         ..Default::default()
     };
-    // Module 1 reports an over-temperature fault for half a second of samples.
-    if k == 1 && (2000..2500).contains(&count) {
+    // Module 1 reports an over-temperature fault from 60 % to 70 % of the run.
+    if k == 1 && (total * 6 / 10..total * 7 / 10).contains(&count) {
         s.fault_flags = fault::OVER_TEMPERATURE;
         s.motors[1].fault_flags = fault::OVER_TEMPERATURE;
         s.fault_text = "motor 2 over temperature".into();
