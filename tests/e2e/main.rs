@@ -31,9 +31,44 @@ fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
 
+/// θ of a module as `pbt echo` decodes it from shared memory.
+fn module_theta(ns: &str, module: usize) -> f64 {
+    let out = std::process::Command::new(pbt_e2e::bin_dir().join("pbt"))
+        .args([
+            "echo",
+            &format!("module/{module}/state"),
+            "--json",
+            "--count",
+            "1",
+            "--timeout",
+            "5",
+            "--arm",
+            ns,
+        ])
+        .output()
+        .expect("pbt echo");
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .find(|l| l.contains("theta_rad"))
+        .unwrap_or_else(|| {
+            panic!(
+                "no state from pbt echo: {text} {}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
+    let v = line
+        .split("\"theta_rad\":")
+        .nth(1)
+        .and_then(|r| r.split([',', '}']).next())
+        .and_then(|t| t.trim().parse().ok());
+    v.unwrap_or_else(|| panic!("theta_rad in {line}"))
+}
+
 #[test]
-fn killed_driver_is_restarted_while_the_others_keep_running() {
+fn killed_driver_is_restarted_and_the_arm_state_is_continuous() {
     let ns = namespace("restart");
+    let task = root().join("tests/e2e/tasks/hold.toml");
     let mut l = Launcher::start(
         ARM,
         &[
@@ -41,9 +76,10 @@ fn killed_driver_is_restarted_while_the_others_keep_running() {
             &ns,
             "--rerun",
             "off",
-            "--idle",
+            "--task",
+            task.to_str().unwrap(),
             "--duration",
-            "6",
+            "12",
         ],
     );
     l.wait_for("all 5 processes ready", Duration::from_secs(60));
@@ -51,12 +87,18 @@ fn killed_driver_is_restarted_while_the_others_keep_running() {
         Launcher::pid_of(
             l.seen
                 .iter()
+                .rev()
                 .find(|s| s.contains(&format!("ready  {name} ")))
                 .expect("ready line"),
         )
     };
     let (d1, d2) = (pid(&l, "driver-1"), pid(&l, "driver-2"));
-    std::thread::sleep(Duration::from_millis(500));
+    l.wait_for("task   2/2 hold", Duration::from_secs(60));
+    let before = module_theta(&ns, 2);
+    assert!(
+        (before - 1.2).abs() < 0.05,
+        "the arm moved to θ2 = 1.2 first: {before}"
+    );
     kill9(d2);
     let ended = l.wait_for("ended  driver-2", Duration::from_secs(10));
     assert!(
@@ -66,9 +108,15 @@ fn killed_driver_is_restarted_while_the_others_keep_running() {
     let again = l.wait_for("ready  driver-2", Duration::from_secs(20));
     assert_ne!(Launcher::pid_of(&again), d2);
     l.wait_for("restarted driver-2", Duration::from_secs(5));
+    let after = module_theta(&ns, 2);
+    assert!(
+        (after - before).abs() < 0.05,
+        "θ2 continuous across the restart: {before} → {after} (q0 is π)"
+    );
     assert!(alive(d1), "driver-1 kept running");
     let (code, out) = l.finish(Duration::from_secs(60));
-    assert_eq!(code, 0, "{out}");
+    // The run ends by --duration inside the 30 s hold: a clean stop, the task not finished.
+    assert!(out.contains("task: 1/2 steps"), "{out}");
     let row = out
         .lines()
         .find(|r| r.trim_start().starts_with("driver-2 "))
@@ -78,6 +126,8 @@ fn killed_driver_is_restarted_while_the_others_keep_running() {
         Some("1"),
         "one restart: {row}"
     );
+    assert!(out.contains("shared memory: clean"), "{out}");
+    assert_eq!(code, 1, "an unfinished task is not a success: {out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
 

@@ -261,6 +261,70 @@ impl State {
     }
 }
 
+/// The hand-over that puts module `k` where the arm's newest kinematics sample says it is, if
+/// the arm is running (a restart); `None` on a fresh start.
+fn resume_handover(
+    node: &Node,
+    ns: &Namespace,
+    arm: &ArmSpec,
+    p: &ModuleParams,
+    k: usize,
+) -> Option<HandOver> {
+    let sub = node.subscriber(&ns.kinematics()).ok()?;
+    if sub.publishers() == 0 {
+        return None;
+    }
+    let deadline = Instant::now() + Duration::from_millis(200);
+    let kin = loop {
+        if let Ok(Some(v)) = sub.latest_value() {
+            break v;
+        }
+        if Instant::now() > deadline {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    if kin.valid == 0 || usize::from(kin.n_units) != arm.n_units() {
+        return None;
+    }
+    let (jp, jt) = (arm.phi_index(k - 1), arm.theta_index(k - 1));
+    let (phi, theta) = (kin.q[jp], kin.q[jt]);
+    let mode = if kin.modes >> (k - 1) & 1 == 1 {
+        Mode::Bending
+    } else {
+        Mode::Prismatic
+    };
+    let mut fb = Feedback {
+        stamp_ns: pbt_msgs::monotonic_ns(),
+        n_motors: p.n_motors() as u32,
+        clutch: if mode == Mode::Bending {
+            pbt_driver_sdk::clutch::ENGAGED
+        } else {
+            pbt_driver_sdk::clutch::RELEASED
+        },
+        ..Feedback::default()
+    };
+    fb.motors[p.base].position_rad = phi;
+    let (drive, ratio) = p.drive(mode);
+    for &i in drive {
+        fb.motors[i].position_rad = ratio * theta;
+    }
+    let mut commands = Commands::default();
+    commands.n_motors = fb.n_motors;
+    for i in 0..p.n_motors() {
+        commands.motors[i].position_rad = fb.motors[i].position_rad;
+        commands.motors[i].mode = pbt_driver_sdk::motor_mode::POSITION;
+    }
+    Some(HandOver {
+        feedback: fb,
+        commands,
+        mode: u32::from(mode == Mode::Bending),
+        clutch: fb.clutch,
+        cycle: 0,
+        now_ns: fb.stamp_ns,
+    })
+}
+
 fn wake_ns(rate_hz: f64) -> u64 {
     (1e9 / rate_hz.clamp(1.0, 100_000.0)) as u64
 }
@@ -279,11 +343,21 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         source,
     })?;
     let mut current = prepared.instance;
+    let ns = opts.namespace.clone();
+    let node = Node::new(&ns, &format!("driver-{k}"))?;
+    // A host restarted inside a running arm resumes where its module was: the kinematics
+    // process still holds the arm's newest joint vector. Real hardware ignores the hand-over
+    // (its encoders know); the simulator continues from it instead of from q0.
+    if let Some(h) = resume_handover(&node, &ns, &opts.arm, &params, k) {
+        if current.takeover(&h).is_ok() {
+            if opts.verbose {
+                eprintln!("pbt-driver-host[module {k}]: resuming from the arm's last state");
+            }
+        }
+    }
     current
         .activate()
         .map_err(|source| HostError::Activate { module: k, source })?;
-    let ns = opts.namespace.clone();
-    let node = Node::new(&ns, &format!("driver-{k}"))?;
     let state_pub = node.publisher(&ns.module_state(k)?)?;
     let cmd_sub = node.subscriber(&ns.module_command(k)?)?;
     let ev_sub = node.subscriber(&ns.events())?;
