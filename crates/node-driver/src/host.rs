@@ -309,8 +309,10 @@ fn resume_handover(
     for &i in drive {
         fb.motors[i].position_rad = ratio * theta;
     }
-    let mut commands = Commands::default();
-    commands.n_motors = fb.n_motors;
+    let mut commands = Commands {
+        n_motors: fb.n_motors,
+        ..Commands::default()
+    };
     for i in 0..p.n_motors() {
         commands.motors[i].position_rad = fb.motors[i].position_rad;
         commands.motors[i].mode = pbt_driver_sdk::motor_mode::POSITION;
@@ -349,10 +351,8 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
     // process still holds the arm's newest joint vector. Real hardware ignores the hand-over
     // (its encoders know); the simulator continues from it instead of from q0.
     if let Some(h) = resume_handover(&node, &ns, &opts.arm, &params, k) {
-        if current.takeover(&h).is_ok() {
-            if opts.verbose {
-                eprintln!("pbt-driver-host[module {k}]: resuming from the arm's last state");
-            }
+        if current.takeover(&h).is_ok() && opts.verbose {
+            eprintln!("pbt-driver-host[module {k}]: resuming from the arm's last state");
         }
     }
     current
