@@ -218,6 +218,28 @@ proptest! {
         prop_assert!((f64::from(iq_centiamps) / 100.0 - amps).abs() <= 0.005 + 1e-9);
     }
 
+    /// The bus-debugging reader: arbitrary text and near-candump lines never panic, and every
+    /// line is counted as a frame or as unreadable.
+    #[test]
+    fn decode_lines_never_panics(
+        lines in prop::collection::vec(
+            prop_oneof![
+                any::<String>(),
+                "[ (0-9.)]{0,20}[a-z0-9]{0,5} [0-9A-Fa-f]{0,9}#[0-9A-Fa-f.R#]{0,20}",
+                "[a-z0-9]{0,5} +[0-9A-F]{0,9} +\\[[0-9]{0,2}\\]( [0-9A-F]{0,3}){0,10}",
+            ],
+            0..8,
+        ),
+        json in any::<bool>(),
+    ) {
+        let text = lines.join("\n");
+        let mut out = Vec::new();
+        let s = pbt_plugin_myactuator_can::debug::decode_lines(text.as_bytes(), &mut out, json).unwrap();
+        prop_assert_eq!(s.decoded + s.invalid, s.frames);
+        let printed = String::from_utf8(out).unwrap().lines().count();
+        prop_assert_eq!(printed, s.frames + s.unreadable);
+    }
+
     #[test]
     fn frame_construction_never_panics(id in any::<u32>(), data in prop::collection::vec(any::<u8>(), 0..=12)) {
         match Frame::new(id, &data) {

@@ -61,7 +61,8 @@ impl SimBusServer {
             std::fs::remove_file(&path)?;
         }
         let sock = UnixDatagram::bind(&path)?;
-        sock.set_read_timeout(Some(Duration::from_micros(200)))?;
+        // Socket timeouts are rounded to scheduler ticks (4 ms here): poll with short sleeps.
+        sock.set_nonblocking(true)?;
         let stop = Arc::new(AtomicBool::new(false));
         let stop2 = stop.clone();
         let thread = std::thread::Builder::new()
@@ -84,31 +85,53 @@ fn serve(sock: &UnixDatagram, mut bus: super::SimTransport, stop: &AtomicBool) {
     let mut clients: Vec<PathBuf> = Vec::new();
     let mut buf = [0u8; 64];
     while !stop.load(Ordering::SeqCst) {
-        match sock.recv_from(&mut buf) {
-            Ok((n, addr)) => {
-                let from = addr.as_pathname().map(Path::to_path_buf);
-                if let Some((kind, frame)) = unpack(&buf[..n]) {
-                    if let Some(p) = from {
-                        if !clients.contains(&p) {
-                            clients.push(p);
+        let mut idle = true;
+        loop {
+            match sock.recv_from(&mut buf) {
+                Ok((n, addr)) => {
+                    idle = false;
+                    if let Some((kind, frame)) = unpack(&buf[..n]) {
+                        if let Some(p) = addr.as_pathname() {
+                            if !clients.iter().any(|c| c == p) {
+                                clients.push(p.to_path_buf());
+                            }
+                        }
+                        if kind == KIND_FRAME {
+                            let _ = bus.send(&frame);
                         }
                     }
-                    if kind == KIND_FRAME {
-                        let _ = bus.send(&frame);
-                    }
                 }
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(_) => break,
             }
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
-                ) => {}
-            Err(_) => std::thread::sleep(Duration::from_millis(1)),
         }
         while let Ok(Some(f)) = bus.try_recv() {
+            idle = false;
             let msg = pack(KIND_FRAME, &f);
-            // A client that went away is dropped from the list.
-            clients.retain(|c| sock.send_to(&msg, c).is_ok());
+            // A client that went away is dropped from the list (it is added again when it sends);
+            // one that is slow to read loses the frame after a while, as on an overrun bus.
+            clients.retain(|c| match send_patiently(sock, &msg, c) {
+                Ok(()) => true,
+                Err(e) => e.kind() == ErrorKind::WouldBlock,
+            });
+        }
+        if idle {
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    }
+}
+
+/// Sends a datagram, waiting up to 20 ms while the receiver's queue is full (Unix datagram
+/// queues hold only `net.unix.max_dgram_qlen` = 10 datagrams by default).
+fn send_patiently(sock: &UnixDatagram, msg: &[u8], to: &Path) -> std::io::Result<()> {
+    let deadline = Instant::now() + Duration::from_millis(20);
+    loop {
+        match sock.send_to(msg, to) {
+            Ok(_) => return Ok(()),
+            Err(e) if e.kind() == ErrorKind::WouldBlock && Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_micros(20));
+            }
+            Err(e) => return Err(e),
         }
     }
 }
@@ -150,6 +173,7 @@ impl RemoteSimTransport {
         };
         let _ = std::fs::remove_file(&own);
         let sock = UnixDatagram::bind(&own).map_err(err)?;
+        sock.set_nonblocking(true).map_err(err)?;
         let hello = pack(
             KIND_HELLO,
             &Frame::new(0, &[]).map_err(|e| err(std::io::Error::other(e)))?,
@@ -171,46 +195,29 @@ impl RemoteSimTransport {
         }
     }
 
-    fn recv_with(&mut self, timeout: Option<Duration>) -> Result<Option<Frame>, TransportError> {
+    fn try_once(&mut self) -> Result<Option<Frame>, TransportError> {
         let mut buf = [0u8; 64];
-        let r = match timeout {
-            None => {
-                self.sock
-                    .set_nonblocking(true)
-                    .map_err(|e| self.io("receive", e))?;
-                self.sock.recv_from(&mut buf)
+        loop {
+            match self.sock.recv_from(&mut buf) {
+                Ok((n, _)) => match unpack(&buf[..n]) {
+                    Some((KIND_FRAME, f)) => return Ok(Some(f)),
+                    _ => continue,
+                },
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
+                Err(e) => return Err(self.io("receive", e)),
             }
-            Some(t) => {
-                self.sock
-                    .set_nonblocking(false)
-                    .map_err(|e| self.io("receive", e))?;
-                self.sock
-                    .set_read_timeout(Some(t.max(Duration::from_micros(1))))
-                    .map_err(|e| self.io("receive", e))?;
-                self.sock.recv_from(&mut buf)
-            }
-        };
-        match r {
-            Ok((n, _)) => Ok(unpack(&buf[..n]).map(|(_, f)| f)),
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
-                ) =>
-            {
-                Ok(None)
-            }
-            Err(e) => Err(self.io("receive", e)),
         }
     }
 }
 
 impl Transport for RemoteSimTransport {
     fn send(&mut self, frame: &Frame) -> Result<(), TransportError> {
-        self.sock
-            .send_to(&pack(KIND_FRAME, frame), &self.server)
-            .map(|_| ())
-            .map_err(|e| match e.kind() {
+        send_patiently(&self.sock, &pack(KIND_FRAME, frame), &self.server).map_err(|e| {
+            match e.kind() {
+                ErrorKind::WouldBlock => TransportError::QueueFull {
+                    interface: self.name(),
+                },
                 ErrorKind::NotFound | ErrorKind::ConnectionRefused => {
                     TransportError::Disconnected {
                         name: self.name(),
@@ -218,23 +225,27 @@ impl Transport for RemoteSimTransport {
                     }
                 }
                 _ => self.io("send", e),
-            })
+            }
+        })
     }
 
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Frame>, TransportError> {
-        if timeout.is_zero() {
-            return self.recv_with(None);
-        }
+        // Socket timeouts are rounded to scheduler ticks: poll with short sleeps instead.
         let deadline = Instant::now() + timeout;
         loop {
+            if let Some(f) = self.try_once()? {
+                return Ok(Some(f));
+            }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 return Ok(None);
             }
-            if let Some(f) = self.recv_with(Some(left))? {
-                return Ok(Some(f));
-            }
+            std::thread::sleep(left.min(Duration::from_micros(50)));
         }
+    }
+
+    fn try_recv(&mut self) -> Result<Option<Frame>, TransportError> {
+        self.try_once()
     }
 
     fn now(&self) -> Duration {
