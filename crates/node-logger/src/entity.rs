@@ -45,9 +45,10 @@ pub fn arm(leaf: &str) -> String {
     format!("arm/{leaf}")
 }
 
-/// `nodes/<name>/<leaf>`: health of one process (from its heartbeats). Characters other than
-/// ASCII letters, digits, `-` and `_` in the name become `_`.
-pub fn node(name: &str, leaf: &str) -> String {
+/// `health/<metric>/<node>`: health of one process from its heartbeats, metric first so that
+/// one plot shows a metric of every process (`health/jitter_us/**`). Characters other than
+/// ASCII letters, digits, `-` and `_` in the node name become `_`.
+pub fn node(name: &str, metric: &str) -> String {
     let clean: String = name
         .chars()
         .map(|c| {
@@ -63,7 +64,7 @@ pub fn node(name: &str, leaf: &str) -> String {
     } else {
         clean
     };
-    format!("nodes/{clean}/{leaf}")
+    format!("health/{metric}/{clean}")
 }
 
 /// `logger/<leaf>`: the logger's own counters.
@@ -77,8 +78,11 @@ mod tests {
 
     #[test]
     fn names_are_paths() {
-        assert_eq!(node("driver/1 x", "jitter"), "nodes/driver_1_x/jitter");
-        assert_eq!(node("", "state"), "nodes/unnamed/state");
+        assert_eq!(
+            node("driver/1 x", "jitter_us"),
+            "health/jitter_us/driver_1_x"
+        );
+        assert_eq!(node("", "state"), "health/state/unnamed");
         assert_eq!(link(2, SegmentKind::Rod, 3), "world/arm/links/u2/rod3");
         assert_eq!(module(1, "q"), "modules/1/q");
     }

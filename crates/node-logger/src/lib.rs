@@ -16,6 +16,7 @@
 //! The only crate of the workspace that depends on rerun (`tools/check-layers`).
 #![deny(missing_docs)]
 
+pub mod blueprint;
 pub mod columns;
 pub mod entity;
 mod error;

@@ -203,24 +203,25 @@ struct NodeSeries {
 
 impl NodeSeries {
     fn new(name: &str) -> Self {
-        let n = |leaf: &str| entity::node(name, leaf);
+        let n = |metric: &str| entity::node(name, metric);
+        let l = |what: &str| format!("{name} {what}");
         Self {
             state: StateSeries::new(n("state")),
-            jitter: ScalarSeries::new(n("jitter_us"), &["mean", "max"], Rate::Full, false),
-            exec: ScalarSeries::new(n("exec_us"), &["mean", "max"], Rate::Full, false),
+            jitter: ScalarSeries::new(n("jitter_us"), &[&l("mean"), &l("max")], Rate::Full, false),
+            exec: ScalarSeries::new(n("exec_us"), &[&l("mean"), &l("max")], Rate::Full, false),
             period: ScalarSeries::new(
                 n("period_us"),
-                &["configured", "measured"],
+                &[&l("configured"), &l("measured")],
                 Rate::Full,
                 false,
             ),
             missed: ScalarSeries::new(
                 n("missed_cycles"),
-                &["missed cycles", "overruns"],
+                &[&l("missed cycles"), &l("overruns")],
                 Rate::OnChange,
                 true,
             ),
-            restarts: ScalarSeries::new(n("restarts"), &["restarts"], Rate::OnChange, true),
+            restarts: ScalarSeries::new(n("restarts"), &[&l("restarts")], Rate::OnChange, true),
             pid: 0,
             restarts_n: 0,
         }

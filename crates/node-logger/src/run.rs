@@ -120,7 +120,8 @@ pub fn run(
     let started = Instant::now();
     let mut builder = RecordingStreamBuilder::new("pbt")
         .recording_name(format!("{} ({})", opts.spec.name, opts.namespace.arm()))
-        .send_properties(true);
+        .send_properties(true)
+        .with_blueprint(crate::blueprint::layout(&opts.spec));
     if let Some(id) = &opts.recording_id {
         builder = builder.recording_id(id.clone());
     }

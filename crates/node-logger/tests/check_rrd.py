@@ -47,8 +47,8 @@ def main(rrd, published, summary):
     frames = "/world/arm/frames" + "".join(f"/u{k}/motor_top/mid/unit_end" for k in range(1, n + 1))
     full = not pub["states_only"]
     required = {"/world", "/world/arm/ee_trail", frames + "/ee",
-                f"/nodes/{pub['node_name']}/jitter_us", f"/nodes/{pub['node_name']}/missed_cycles",
-                "/nodes/logger/jitter_us", "/logger/dropped", "/logger/lag_ms"}
+                f"/health/jitter_us/{pub['node_name']}", f"/health/missed_cycles/{pub['node_name']}",
+                "/health/jitter_us/logger", "/health/state/logger", "/logger/dropped", "/logger/lag_ms"}
     if full:
         required |= {"/events", "/arm/ee_position", "/arm/manipulability", "/arm/min_torque_margin"}
     for k in range(1, n + 1):
