@@ -18,7 +18,7 @@ use pbt_msgs::{monotonic_ns, Message, Topic};
 
 use crate::error::{OpenError, ReceiveError, SendError};
 use crate::node::Node;
-use crate::services::{self, PubSubFactory};
+use crate::services::{self, EventFactory, PubSubFactory};
 
 /// What one send did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -38,7 +38,7 @@ pub struct Publisher<T: Message> {
     name: String,
     factory: PubSubFactory<T>,
     port: IoxPublisher<ipc::Service, T, ()>,
-    notifier: Option<Notifier<ipc::Service>>,
+    notifier: Option<(EventFactory, Notifier<ipc::Service>)>,
     sequence: Cell<u64>,
     undelivered: Cell<u64>,
 }
@@ -66,13 +66,12 @@ impl<T: Message> Publisher<T> {
             .map_err(|e| port_error(&name, "publisher", q.max_publishers, e))?;
         let notifier = if q.wake {
             let events = services::topic_wake_event(node, &name, &q)?;
-            Some(
-                events
-                    .notifier_builder()
-                    .default_event_id(EventId::new(wake_id::SAMPLE))
-                    .create()
-                    .map_err(|e| port_error(&name, "notifier", q.max_publishers, e))?,
-            )
+            let notifier = events
+                .notifier_builder()
+                .default_event_id(EventId::new(wake_id::SAMPLE))
+                .create()
+                .map_err(|e| port_error(&name, "notifier", q.max_publishers, e))?;
+            Some((events, notifier))
         } else {
             None
         };
@@ -161,9 +160,13 @@ impl<T: Message> Publisher<T> {
         };
         self.undelivered
             .set(self.undelivered.get() + undelivered as u64);
-        if let Some(n) = &self.notifier {
-            // A failed wake-up is not a lost sample: the reader still finds it when it polls.
-            let _ = n.notify();
+        if let Some((events, n)) = &self.notifier {
+            // Only sleeping readers have listeners; without any, skip the notifier's own
+            // connection bookkeeping. A failed wake-up is not a lost sample: the reader still
+            // finds the sample when it looks.
+            if events.dynamic_config().number_of_listeners() > 0 {
+                let _ = n.notify();
+            }
         }
         Ok(SendReport {
             sequence,
@@ -261,6 +264,9 @@ impl<T: Message> fmt::Debug for Received<T> {
             .finish()
     }
 }
+
+/// A sample with its sequence status, before it becomes a [`Received`].
+type Taken<T> = (Sample<ipc::Service, T, ()>, SeqStatus);
 
 /// Sequence bookkeeping per publisher port.
 #[derive(Debug, Default)]
@@ -374,13 +380,18 @@ impl<T: Message> Subscriber<T> {
         self.listener.as_ref()
     }
 
-    fn clear_wakeups(&self) {
-        if let Some(l) = &self.listener {
-            let _ = l.try_wait(|_| {});
+    /// Clears pending wake-ups; true when there was a listener to clear.
+    fn clear_wakeups(&self) -> bool {
+        match &self.listener {
+            Some(l) => {
+                let _ = l.try_wait(|_| {});
+                true
+            }
+            None => false,
         }
     }
 
-    fn take(&self) -> Result<Option<(Sample<ipc::Service, T, ()>, SeqStatus)>, ReceiveError> {
+    fn take(&self) -> Result<Option<Taken<T>>, ReceiveError> {
         let sample = self.port.receive().map_err(|e| ReceiveError::Receive {
             service: self.name.clone(),
             cause: format!("{e}"),
@@ -398,23 +409,31 @@ impl<T: Message> Subscriber<T> {
     }
 
     /// The next sample in arrival order; gaps show in [`Received::status`]. After a wake-up,
-    /// call it until it returns `None`.
+    /// call it until it returns `None` (which also re-arms the wake-up).
     pub fn next(&self) -> Result<Option<Received<T>>, ReceiveError> {
-        self.clear_wakeups();
-        Ok(self
-            .take()?
-            .map(|(sample, status)| Received { sample, status }))
+        let mut taken = self.take()?;
+        // Drained: clear the wake-ups, then look once more, so that a sample whose wake-up was
+        // just cleared is not left behind (no syscall on this path without a listener).
+        if taken.is_none() && self.clear_wakeups() {
+            taken = self.take()?;
+        }
+        Ok(taken.map(|(sample, status)| Received { sample, status }))
     }
 
     /// The newest sample, dropping older unread ones (latest-value reading); `None` when
     /// nothing new arrived.
     pub fn latest(&self) -> Result<Option<Received<T>>, ReceiveError> {
-        self.clear_wakeups();
-        let mut newest: Option<(Sample<ipc::Service, T, ()>, SeqStatus)> = None;
+        let mut newest: Option<Taken<T>> = None;
         let mut dropped = 0u64;
-        while let Some(next) = self.take()? {
-            if newest.replace(next).is_some() {
-                dropped += 1;
+        loop {
+            while let Some(next) = self.take()? {
+                if newest.replace(next).is_some() {
+                    dropped += 1;
+                }
+            }
+            // As in `next`: clear the wake-ups, then drain once more.
+            if !self.clear_wakeups() || !self.port.has_samples().unwrap_or(false) {
+                break;
             }
         }
         let mut stats = self.stats.get();

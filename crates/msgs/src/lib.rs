@@ -188,9 +188,13 @@ mod tests {
     }
 
     #[test]
-    fn monotonic_clock_moves_forward() {
+    fn monotonic_clock_moves_forward_and_matches_the_raw_clock() {
         let a = monotonic_ns();
         let b = monotonic_ns();
         assert!(a > 0 && b >= a);
+        let raw = message::raw_monotonic_ns();
+        let ours = monotonic_ns();
+        // Same clock: ours is read after raw, never before it (no upper bound asserted).
+        assert!(ours + 1_000 >= raw, "ours {ours} raw {raw}");
     }
 }

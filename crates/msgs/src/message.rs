@@ -26,6 +26,17 @@ pub struct Header {
 /// `CLOCK_MONOTONIC` now `[ns]`, comparable across processes (and with Python's
 /// `time.monotonic_ns()`). Returns 0 in the impossible case that the clock is unavailable.
 pub fn monotonic_ns() -> u64 {
+    use std::sync::OnceLock;
+    use std::time::Instant;
+    // `Instant` reads the same clock (CLOCK_MONOTONIC on Linux) at half the cost of a
+    // `clock_gettime` through iceoryx2's POSIX layer, but hides its value: read the raw clock
+    // once and count from there.
+    static BASE: OnceLock<(u64, Instant)> = OnceLock::new();
+    let (base_ns, base) = BASE.get_or_init(|| (raw_monotonic_ns(), Instant::now()));
+    base_ns + u64::try_from(base.elapsed().as_nanos()).unwrap_or(u64::MAX)
+}
+
+pub(crate) fn raw_monotonic_ns() -> u64 {
     use iceoryx2_bb_posix::clock::{ClockType, Time};
     match Time::now_with_clock(ClockType::Monotonic) {
         Ok(t) => t.seconds() * 1_000_000_000 + u64::from(t.nanoseconds()),
