@@ -210,3 +210,61 @@ fn bad_config_is_refused_before_anything_starts() {
     assert!(out.contains("bad_launch.toml:4:"), "{out}");
     assert!(!out.contains("ready"), "{out}");
 }
+
+#[test]
+fn driver_plugin_is_hot_swapped_and_a_broken_one_refused_while_the_arm_runs() {
+    let ns = namespace("swap");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--idle",
+            "--duration",
+            "8",
+        ],
+    );
+    l.wait_for("all 5 processes ready", Duration::from_secs(60));
+    let bin = pbt_e2e::bin_dir();
+    let swap = |lib: &str| {
+        std::process::Command::new(bin.join("pbt"))
+            .args(["driver", "swap", "--arm", &ns, "--module", "1", "--plugin"])
+            .arg(bin.join(lib))
+            .output()
+            .expect("pbt driver swap")
+    };
+    let ok = swap("libpbt_plugin_sim.so");
+    let text = String::from_utf8_lossy(&ok.stdout);
+    assert!(
+        ok.status.success(),
+        "{text} {}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(text.starts_with("ok: sim"), "{text}");
+    for broken in [
+        "libpbt_plugin_testing_wrong_abi.so",
+        "libpbt_plugin_testing_missing_symbol.so",
+        "libpbt_plugin_testing_panic_configure.so",
+    ] {
+        let r = swap(broken);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(1), "{broken}: {err}");
+        assert!(
+            err.contains("refused") && err.contains("running plugin keeps driving"),
+            "{broken}: {err}"
+        );
+    }
+    let (code, out) = l.finish(Duration::from_secs(60));
+    assert_eq!(code, 0, "{out}");
+    let row = out
+        .lines()
+        .find(|r| r.trim_start().starts_with("driver-1 "))
+        .expect("summary row");
+    assert_eq!(
+        row.split_whitespace().nth(3),
+        Some("0"),
+        "no restart: the running plugin kept the arm: {row}"
+    );
+}

@@ -27,6 +27,12 @@ pub enum Command {
     Torque(crate::torque::TorqueArgs),
     /// Sweep θ of one unit and show where lifting becomes infeasible.
     TorqueMap(crate::torque::TorqueMapArgs),
+    /// Talk to a running driver host: hot-swap its plugin, reset an e-stop.
+    #[command(subcommand)]
+    Driver(crate::driver::DriverCommand),
+    /// MyActuator CAN tools: decode candump/cansend frames, encode requests.
+    #[command(subcommand)]
+    Can(pbt_plugin_myactuator_can::cli::CanCommand),
     /// Bring up the whole arm: drivers, kinematics, dynamics, planner, logger (simulated by default).
     Launch(crate::launch::LaunchArgs),
     /// List the arm's services with type, publishers and subscribers.

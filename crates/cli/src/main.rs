@@ -1,6 +1,7 @@
 //! The `pbt` command: kinematics queries and URDF export on an arm config.
 
 mod args;
+mod driver;
 mod ipc;
 mod kin;
 mod launch;
@@ -40,6 +41,8 @@ fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
         C::Batch(a) => kin::batch(&a),
         C::Launch(a) => launch::launch(&a),
         C::Torque(a) => torque::torque(&a),
+        C::Driver(c) => driver::driver(&c),
+        C::Can(c) => driver::can(&c),
         C::TorqueMap(a) => torque::torque_map(&a),
         C::Topics(a) => ipc::topics(&a),
         C::Echo(a) => ipc::echo(&a),
