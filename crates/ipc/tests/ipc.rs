@@ -549,3 +549,38 @@ fn sigkill_at_any_moment_of_start_up_leaves_a_usable_arm() {
     });
     assert_no_files(&arm);
 }
+
+#[test]
+fn a_launcher_sees_a_killed_node_go_stale_and_a_stopped_one_leave() {
+    let arm = unique_arm("liveness");
+    let mut watch = Proc::testnode(
+        &arm,
+        &["watch-heartbeats", "--name", "dyn", "--stale-ms", "500"],
+    );
+    watch.ready();
+    let mut node = Proc::testnode(&arm, &["cycle", "--name", "dyn", "--period-us", "2000"]);
+    node.ready();
+    let seen = watch.json();
+    assert_eq!(seen["seen"], "dyn");
+    assert_eq!(seen["pid"], node.pid());
+    node.kill9();
+    let stale = watch.json();
+    assert_eq!(stale["stale"], "dyn", "{stale}");
+    watch.success();
+
+    // Restarted and stopped in order: the monitor sees it say goodbye.
+    // iceoryx2 nodes clean dead ones when they leave too: the watcher removed the killed node.
+    let nodes: Value = serde_json::from_str(&tool_output(&arm, &["nodes", "--json"])).unwrap();
+    assert_eq!(nodes, Value::Array(vec![]), "no dead node is left: {nodes}");
+    let mut watch = Proc::testnode(&arm, &["watch-heartbeats", "--name", "dyn"]);
+    watch.ready();
+    let mut node = Proc::testnode(&arm, &["cycle", "--name", "dyn", "--period-us", "2000"]);
+    node.ready();
+    assert_eq!(watch.json()["seen"], "dyn");
+    node.signal("INT");
+    node.json();
+    node.success();
+    assert_eq!(watch.json()["stopping"], "dyn");
+    watch.success();
+    assert_no_files(&arm);
+}

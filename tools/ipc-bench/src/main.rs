@@ -136,7 +136,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let arm = format!("bench-{}", std::process::id());
     let mut results = Vec::new();
     println!(
-        "ping-pong, two processes, ModuleState payload {} bytes; one-way latency = RTT/2 [µs]",
+        "ping-pong, two processes, ModuleState payload {} bytes; one-way latency = RTT/2 (µs)",
         std::mem::size_of::<ModuleState>()
     );
     println!(
@@ -260,7 +260,7 @@ fn spawn_pong(mode: Mode, arm: &str, socket: &str) -> anyhow::Result<Child> {
     Ok(child)
 }
 
-/// Runs warm-up plus `n` round trips; returns one-way latencies [µs].
+/// Runs warm-up plus `n` round trips; returns one-way latencies (µs).
 fn measure(mode: Mode, arm: &str, warmup: usize, n: usize) -> anyhow::Result<Vec<f64>> {
     let socket = std::env::temp_dir().join(format!("{arm}-{}.sock", mode.arg()));
     let socket = socket.to_string_lossy().into_owned();

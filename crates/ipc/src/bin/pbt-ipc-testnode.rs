@@ -83,7 +83,7 @@ enum Mode {
         /// Wait for this many subscribers before sending.
         #[arg(long, default_value_t = 1)]
         subscribers: usize,
-        /// Pause between commands [µs].
+        /// Pause between commands (µs).
         #[arg(long, default_value_t = 0)]
         pause_us: u64,
         /// After the burst, print the totals, wait for a line on stdin, send one more command.
@@ -97,7 +97,7 @@ enum Mode {
         /// Sequence number of the last command to expect.
         #[arg(long, default_value_t = 100)]
         expect: u64,
-        /// Sleep this long after each command [ms] (a slow receiver).
+        /// Sleep this long after each command (ms) (a slow receiver).
         #[arg(long, default_value_t = 0)]
         slow_ms: u64,
         /// Give up after this many seconds without a command.
@@ -120,6 +120,16 @@ enum Mode {
         #[arg(long, default_value_t = 3)]
         requests: u64,
         #[arg(long, default_value_t = 20.0)]
+        timeout: f64,
+    },
+    /// Watch heartbeats like a launcher: print when node --name is seen, then when it goes
+    /// stale (no heartbeat for --stale-ms) or says it is stopping.
+    WatchHeartbeats {
+        #[arg(long)]
+        name: String,
+        #[arg(long, default_value_t = 500)]
+        stale_ms: u64,
+        #[arg(long, default_value_t = 30.0)]
         timeout: f64,
     },
     /// Run a cycle loop publishing heartbeats until a signal or --cycles.
@@ -457,6 +467,39 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
                     "q_end": &reply.segments[0].q_end[..4], "reply_seq": reply.header().sequence,
                 }));
             }
+        }
+        Mode::WatchHeartbeats {
+            name,
+            stale_ms,
+            timeout,
+        } => {
+            let node = Node::new(&ns, "test-launcher")?;
+            let mut monitor = pbt_ipc::HeartbeatMonitor::new(&node)?;
+            ready(&node);
+            let deadline = Instant::now() + Duration::from_secs_f64(timeout);
+            let mut seen = false;
+            while Instant::now() < deadline && node.wait(Duration::from_millis(10)) {
+                monitor.poll()?;
+                let Some(l) = monitor.get(&name) else {
+                    continue;
+                };
+                if !seen {
+                    seen = true;
+                    out(json!({"seen": name, "pid": l.last.pid, "state": l.last.state().name()}));
+                }
+                if l.last.state() == pbt_msgs::NodeRunState::Stopping {
+                    out(json!({"stopping": name, "cycles": l.last.cycles}));
+                    return Ok(ExitCode::SUCCESS);
+                }
+                if monitor
+                    .stale(Duration::from_millis(stale_ms))
+                    .contains(&name.as_str())
+                {
+                    out(json!({"stale": name, "cycles": l.last.cycles}));
+                    return Ok(ExitCode::SUCCESS);
+                }
+            }
+            bail!("node {name} was never seen or never went away");
         }
         Mode::Cycle {
             name,

@@ -47,7 +47,7 @@ enum Command {
     Hz {
         /// Topic relative to the arm or a full service name.
         topic: String,
-        /// Measuring time [s].
+        /// Measuring time (s).
         #[arg(long, default_value_t = 5.0)]
         duration: f64,
         /// Stop after this many samples.
