@@ -37,6 +37,11 @@ struct Args {
     /// Stream to a running rerun viewer.
     #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = DEFAULT_VIEWER_URL)]
     connect: Option<String>,
+    /// Write the .rrd footer (chunk manifest). Costs memory growing with the run's length (about
+    /// 0.4 MB/s for 8 modules at 1 kHz); without it memory is bounded and `rerun rrd optimize`
+    /// adds the footer later.
+    #[arg(long)]
+    footer: bool,
     /// 3D frames per second of sample time.
     #[arg(long, default_value_t = 50.0)]
     geometry_hz: f64,
@@ -96,6 +101,7 @@ fn main_inner() -> anyhow::Result<()> {
     let sinks = Sinks {
         save: args.save.clone(),
         viewer,
+        footer: args.footer,
     };
     let mut opts = LoggerOptions::new(spec, namespace, sinks);
     opts.node_name = args.name.clone();

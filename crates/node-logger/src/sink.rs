@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use std::str::FromStr;
 use std::time::{Duration, Instant};
 
-use rerun::sink::{FileSink, GrpcSink, LogSink};
+use rerun::sink::{FileSink, FileSinkOptions, GrpcSink, LogSink};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
 use crate::error::SinkError;
@@ -37,6 +37,12 @@ pub struct Sinks {
     pub save: Option<PathBuf>,
     /// Stream to a viewer.
     pub viewer: Option<Viewer>,
+    /// Write the `.rrd` footer (the chunk manifest, for random access). To build it the SDK
+    /// keeps per-chunk metadata in memory until the file is closed (measured: +0.4 MB/s for 8
+    /// modules at 1 kHz), so by default there is none and memory stays bounded on runs of any
+    /// length; the viewer and `RrdReader(…).stream()` read such files, and `rerun rrd optimize`
+    /// adds the footer afterwards.
+    pub footer: bool,
 }
 
 impl Sinks {
@@ -72,7 +78,10 @@ pub fn open(
                 });
             }
         }
-        let sink = FileSink::new(&abs).map_err(|e| SinkError::File {
+        let options = FileSinkOptions {
+            write_footer: sinks.footer,
+        };
+        let sink = FileSink::with_options(&abs, options).map_err(|e| SinkError::File {
             path: abs.clone(),
             cause: e.to_string(),
         })?;

@@ -13,6 +13,7 @@ Needs `pip install "rerun-sdk[datafusion]==0.36.3"`.
 """
 import json
 import sys
+import warnings
 
 try:
     import rerun as rr
@@ -36,7 +37,10 @@ def main(rrd, published, summary):
         fail(f"rerun-sdk {rr.__version__}, the logger writes with 0.36.3")
     pub = json.load(open(published))
     summ = json.load(open(summary))["summary"]
-    store = rx.RrdReader(rrd).stream().collect()
+    with warnings.catch_warnings():
+        # Files without a footer (the logger's default: bounded memory) are read by a full scan.
+        warnings.simplefilter("ignore")
+        store = rx.RrdReader(rrd).stream().collect()
     schema = store.schema()
     entities = set(schema.entity_paths())
     indexes = {c.name for c in schema.index_columns()}
