@@ -2,7 +2,7 @@
 //! records the arm in 3D, every time series and the events into a `.rrd` file and/or a live
 //! rerun viewer.
 //!
-//! - [`run::run`] is the process: a receiving thread drains iceoryx2 every 250 µs into a
+//! - [`run::run`] is the process: a receiving thread drains iceoryx2 every 2 ms into a
 //!   bounded queue (full queue: the sample is dropped and counted, a publisher is never
 //!   blocked), a writer thread turns samples into rerun rows ([`recorder::Recorder`]) and hands
 //!   them over in columns (`send_columns`) every flush interval.

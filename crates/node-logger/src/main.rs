@@ -54,8 +54,8 @@ struct Args {
     /// Capacity of the queue between the receiving and the writing thread (samples).
     #[arg(long, default_value_t = 65_536)]
     queue: usize,
-    /// Period of the receiving loop in µs.
-    #[arg(long, default_value_t = 250)]
+    /// Period of the receiving loop in µs (each poll drains every subscriber's buffer).
+    #[arg(long, default_value_t = 2000)]
     poll_us: u64,
     /// Stop after this many seconds (default: run until SIGINT/SIGTERM).
     #[arg(long)]

@@ -38,8 +38,9 @@ pub struct LoggerOptions {
     /// Samples the queue between the threads holds; beyond, samples are dropped and counted.
     /// By default, this is 65 536 (about 20 MB).
     pub queue: usize,
-    /// Period of the receiving loop. By default, this is 250 µs (iceoryx2 keeps 2 samples per
-    /// state subscriber: at 1 kHz the loop must come round within 2 ms).
+    /// Period of the receiving loop. By default, this is 2 ms: each poll drains every buffer, and
+    /// iceoryx2 keeps 32 samples per state subscriber (`pbt_msgs::qos::LATEST_VALUE`), so a 1 kHz
+    /// topic survives a 30 ms stall of this loop without a gap.
     pub poll: Duration,
     /// Stop after this long. By default, this is `None` (until SIGINT/SIGTERM).
     pub duration: Option<Duration>,
@@ -59,7 +60,7 @@ impl LoggerOptions {
             geometry: GeometryOptions::default(),
             flush: None,
             queue: 65_536,
-            poll: Duration::from_micros(250),
+            poll: Duration::from_millis(2),
             duration: None,
             recording_id: None,
         }
