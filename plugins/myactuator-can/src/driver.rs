@@ -690,18 +690,27 @@ impl<T: Transport> ModuleDriver<T> {
             self.send_motor(*i, r, true)?;
         }
         let mut out = Vec::new();
-        while let Some(deadline) = self.pending.iter().map(|p| p.deadline).min() {
-            let now = self.bus.now();
-            if now >= deadline {
-                break;
-            }
-            let Some(f) = self.bus.recv_timeout(deadline - now)? else {
-                continue;
-            };
-            if let Some((p, r)) = self.match_reply(&f) {
+        let keep = |d: &mut Self, f: &Frame, out: &mut Vec<(usize, Reply)>| {
+            if let Some((p, r)) = d.match_reply(f) {
                 if let Target::Motor { idx, .. } = p.target {
                     out.push((idx, r));
                 }
+            }
+        };
+        while let Some(deadline) = self.pending.iter().map(|p| p.deadline).min() {
+            let now = self.bus.now();
+            if now >= deadline {
+                // Late to look (a descheduled thread): what has arrived still counts.
+                while !self.pending.is_empty() {
+                    match self.bus.try_recv()? {
+                        Some(f) => keep(self, &f, &mut out),
+                        None => break,
+                    }
+                }
+                break;
+            }
+            if let Some(f) = self.bus.recv_timeout(deadline - now)? {
+                keep(self, &f, &mut out);
             }
         }
         let missing: Vec<MissingReply> = self
@@ -1410,8 +1419,9 @@ impl<T: Transport> ModuleDriver<T> {
         }
     }
 
-    fn expire(&mut self) {
-        let now = self.bus.now();
+    /// Faults on requests whose deadline is before `now`; call it after draining the frames
+    /// that arrived by `now` (a thread preempted between the two must not see false timeouts).
+    fn expire(&mut self, now: Duration) {
         let mut expired = Vec::new();
         self.pending.retain(|p| {
             if p.deadline < now {
@@ -1448,6 +1458,8 @@ impl<T: Transport> ModuleDriver<T> {
     /// and pairs, and returns the state, or the fault.
     pub fn read(&mut self) -> Result<&ModuleState, DriverError> {
         self.require("read", &[Phase::Active, Phase::Fault])?;
+        // The clock first: everything due by `now` is then drained before deadlines are judged.
+        let now = self.bus.now();
         loop {
             match self.bus.try_recv() {
                 Ok(Some(f)) => self.process(&f),
@@ -1460,7 +1472,7 @@ impl<T: Transport> ModuleDriver<T> {
                 }
             }
         }
-        self.expire();
+        self.expire(now);
         self.update_drives();
         if self.phase == Phase::Fault {
             return Err(self.fault_error());

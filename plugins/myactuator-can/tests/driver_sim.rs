@@ -689,6 +689,35 @@ fn interface_sim_runs_in_real_time() {
     d.deactivate(true).unwrap();
 }
 
+/// The conformance suite's loop: read/write as fast as the CPU goes, in real time, on a busy
+/// machine. Regression: a thread preempted between draining the replies and judging deadlines
+/// (or oversleeping in a lifecycle step) saw replies that had arrived as missing.
+#[test]
+fn a_real_time_loop_on_a_busy_machine_has_no_false_timeouts() {
+    let c = cfg(LARGE);
+    for round in 0..5 {
+        let bus = sim_bus_for(&c, SimClock::real_time());
+        let mut d = ModuleDriver::configure(c.clone(), bus.transport())
+            .unwrap_or_else(|e| panic!("round {round}: {e}"));
+        d.activate().unwrap();
+        let mut cmd = ModuleCommand::keep(&c);
+        for (m, s) in cmd.motors.iter_mut().zip(&d.state().motors) {
+            *m = Setpoint::Position {
+                position_rad: s.position_rad,
+                max_velocity_rad_s: 0.0,
+            };
+        }
+        for k in 0..2000 {
+            if let Err(e) = d.read() {
+                panic!("round {round}, cycle {k}: {e}");
+            }
+            d.write(&cmd).unwrap();
+        }
+        d.deactivate(true)
+            .unwrap_or_else(|e| panic!("round {round}: {e}"));
+    }
+}
+
 #[test]
 fn interface_can_fails_clearly_on_this_machine() {
     let c = cfg(&LARGE.replace("interface = \"sim\"", "interface = \"pbtnocan0\""));
