@@ -311,8 +311,8 @@ pub struct Subscriber<T: Message> {
     factory: PubSubFactory<T>,
     port: IoxSubscriber<ipc::Service, T, ()>,
     listener: Option<Listener<ipc::Service>>,
-    tracker: RefCell<SeqTracker>,
-    stats: Cell<SubscriberStats>,
+    /// Sequence bookkeeping and counters, in one cell (one borrow per sample).
+    track: RefCell<(SeqTracker, SubscriberStats)>,
 }
 
 impl<T: Message> fmt::Debug for Subscriber<T> {
@@ -320,7 +320,7 @@ impl<T: Message> fmt::Debug for Subscriber<T> {
         f.debug_struct("Subscriber")
             .field("topic", &self.name)
             .field("type", &T::TYPE_NAME)
-            .field("stats", &self.stats.get())
+            .field("stats", &self.stats())
             .finish_non_exhaustive()
     }
 }
@@ -354,8 +354,7 @@ impl<T: Message> Subscriber<T> {
             factory,
             port,
             listener,
-            tracker: RefCell::new(SeqTracker::default()),
-            stats: Cell::new(SubscriberStats::default()),
+            track: RefCell::new((SeqTracker::default(), SubscriberStats::default())),
         })
     }
 
@@ -366,7 +365,7 @@ impl<T: Message> Subscriber<T> {
 
     /// Counters since the subscriber was created.
     pub fn stats(&self) -> SubscriberStats {
-        self.stats.get()
+        self.track.borrow().1
     }
 
     /// Publishers currently registered at the service.
@@ -397,13 +396,8 @@ impl<T: Message> Subscriber<T> {
             cause: format!("{e}"),
         })?;
         Ok(sample.map(|s| {
-            let mut stats = self.stats.get();
-            let status = self.tracker.borrow_mut().observe(
-                s.origin().value(),
-                s.payload().header().sequence,
-                &mut stats,
-            );
-            self.stats.set(stats);
+            let (tracker, stats) = &mut *self.track.borrow_mut();
+            let status = tracker.observe(s.origin().value(), s.payload().header().sequence, stats);
             (s, status)
         }))
     }
@@ -436,9 +430,7 @@ impl<T: Message> Subscriber<T> {
                 break;
             }
         }
-        let mut stats = self.stats.get();
-        stats.skipped += dropped;
-        self.stats.set(stats);
+        self.track.borrow_mut().1.skipped += dropped;
         Ok(newest.map(|(sample, status)| {
             let status = match status {
                 SeqStatus::InOrder | SeqStatus::Gap { .. } if dropped > 0 => {

@@ -422,17 +422,30 @@ struct Raw {
 impl Raw {
     fn open(node: &Node, tx_name: &str, rx_name: &str, event: bool) -> anyhow::Result<Self> {
         let iox = node.iceoryx2();
+        // The same settings pbt-ipc gives a ModuleState topic, so that only the layer differs.
+        let q = pbt_msgs::qos::LATEST_VALUE;
         let pubsub = |name: &str| -> anyhow::Result<_> {
             Ok(iox
                 .service_builder(&ServiceName::new(&format!("raw/{name}"))?)
                 .publish_subscribe::<ModuleState>()
-                .history_size(1)
-                .subscriber_max_buffer_size(2)
                 .enable_safe_overflow(true)
+                .history_size(q.history)
+                .subscriber_max_buffer_size(q.subscriber_buffer)
+                .subscriber_max_borrowed_samples(q.subscriber_borrowed)
+                .max_publishers(q.max_publishers)
+                .max_subscribers(q.max_subscribers)
+                .max_nodes(q.max_nodes)
                 .open_or_create()?)
         };
-        let tx = pubsub(tx_name)?.publisher_builder().create()?;
-        let rx = pubsub(rx_name)?.subscriber_builder().create()?;
+        let tx = pubsub(tx_name)?
+            .publisher_builder()
+            .max_loaned_samples(q.publisher_loans)
+            .backpressure_strategy(iceoryx2::prelude::BackpressureStrategy::DiscardData)
+            .create()?;
+        let rx = pubsub(rx_name)?
+            .subscriber_builder()
+            .buffer_size(q.subscriber_buffer)
+            .create()?;
         let wake = if event {
             let ev = |name: &str| -> anyhow::Result<_> {
                 Ok(iox
@@ -574,6 +587,27 @@ fn micro(arm: &str) -> anyhow::Result<()> {
     time("raw iceoryx2 loan+write+send (no subscriber)", &mut || {
         let _ = raw.send(&m);
     });
+    let back = Topic::<ModuleState>::custom(&format!("pbt/{arm}/bench/micro-back"))?;
+    let s = node.subscriber(&back)?;
+    time("pbt-ipc next() on an empty buffer", &mut || {
+        let _ = std::hint::black_box(s.next());
+    });
+    time("raw iceoryx2 receive() on an empty buffer", &mut || {
+        let _ = std::hint::black_box(raw.rx.receive());
+    });
+    let loop_sub = node.subscriber(&topic)?;
+    time("pbt-ipc publish + next() (own subscriber)", &mut || {
+        let _ = p.publish(&m);
+        let _ = std::hint::black_box(loop_sub.next());
+    });
+    let raw_loop = Raw::open(&node, "micro-loop", "micro-loop", false)?;
+    time(
+        "raw iceoryx2 send + receive() (own subscriber)",
+        &mut || {
+            let _ = raw_loop.send(&m);
+            let _ = std::hint::black_box(raw_loop.rx.receive());
+        },
+    );
     if let Some(e) = err {
         return Err(e.into());
     }
