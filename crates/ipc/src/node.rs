@@ -445,3 +445,17 @@ impl Node {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_domain_config_becomes_the_global_config() {
+        let ns = Namespace::new("unit-global").unwrap();
+        let config = domain_config(&ns).unwrap();
+        assert_eq!(config.global.prefix.as_bytes(), b"iox2_pbt_unit-global_");
+        // iceoryx2's fallbacks now use this domain instead of looking for a config file.
+        assert_eq!(Config::global_config().global.prefix, config.global.prefix);
+    }
+}
