@@ -868,7 +868,8 @@ impl Recorder {
             );
         }
         for m in &mut self.modules {
-            if let (Some(tl), false) = (m.last_dynamics, m.peak_torque_nm.is_empty()) {
+            // One limit row per flush at the newest dynamics sample: the limit lines span the plot.
+            if let (Some(tl), false) = (m.last_dynamics.take(), m.peak_torque_nm.is_empty()) {
                 let peak = m.peak_torque_nm.clone();
                 m.torque_limit.push(&self.rec, tl, &peak)?;
             }

@@ -213,14 +213,14 @@ pub fn write_loop(
     rx: &QueueRx<Sample>,
     flush: Duration,
 ) -> Result<RecorderStats, LogError> {
-    let counters_dequeued = recorder_counters(&recorder);
+    let counters = recorder.counters();
     let mut next_flush = Instant::now() + flush;
     let mut since_flush = 0usize;
     loop {
         let wait = next_flush.saturating_duration_since(Instant::now());
         match rx.recv_timeout(wait) {
             Ok(sample) => {
-                counters_dequeued.dequeued.fetch_add(1, Ordering::Relaxed);
+                counters.dequeued.fetch_add(1, Ordering::Relaxed);
                 recorder.ingest(sample)?;
                 since_flush += 1;
                 // Bounded memory even when a flush interval holds a flood.
@@ -240,8 +240,4 @@ pub fn write_loop(
     }
     recorder.flush()?;
     Ok(recorder.stats())
-}
-
-fn recorder_counters(r: &Recorder) -> Arc<Counters> {
-    r.counters()
 }
