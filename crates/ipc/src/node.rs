@@ -242,13 +242,14 @@ pub struct Node {
     pub(crate) started: Instant,
     cleanup: CleanupReport,
     stop: Cell<bool>,
-    // Declared last: dropped after `inner`, when this node's files are gone.
-    _release: DomainRelease,
+    // Declared last: dropped after `inner`. Every port holds a clone too, so the check runs
+    // once the node and all its ports are gone, whatever the drop order.
+    pub(crate) release: std::sync::Arc<DomainRelease>,
 }
 
 /// On drop, removes the domain's persistent node counter once no node of the arm is left, so
 /// that an arm leaves nothing behind in `/dev/shm`.
-struct DomainRelease {
+pub(crate) struct DomainRelease {
     config: Config,
 }
 
@@ -323,9 +324,9 @@ impl Node {
             inner,
             ns: ns.clone(),
             name: name.to_string(),
-            _release: DomainRelease {
+            release: std::sync::Arc::new(DomainRelease {
                 config: config.clone(),
-            },
+            }),
             config,
             started: Instant::now(),
             cleanup,

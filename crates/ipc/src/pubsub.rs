@@ -3,6 +3,7 @@
 use std::cell::{Cell, RefCell};
 use std::fmt;
 use std::ops::Deref;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::event_id::EventId;
@@ -17,7 +18,7 @@ use pbt_msgs::qos::{wake_id, Delivery};
 use pbt_msgs::{monotonic_ns, Message, Topic};
 
 use crate::error::{OpenError, ReceiveError, SendError};
-use crate::node::Node;
+use crate::node::{DomainRelease, Node};
 use crate::services::{self, EventFactory, PubSubFactory};
 
 /// What one send did.
@@ -41,6 +42,7 @@ pub struct Publisher<T: Message> {
     notifier: Option<(EventFactory, Notifier<ipc::Service>)>,
     sequence: Cell<u64>,
     undelivered: Cell<u64>,
+    _release: Arc<DomainRelease>,
 }
 
 impl<T: Message> fmt::Debug for Publisher<T> {
@@ -82,6 +84,7 @@ impl<T: Message> Publisher<T> {
             notifier,
             sequence: Cell::new(0),
             undelivered: Cell::new(0),
+            _release: node.release.clone(),
         })
     }
 
@@ -313,6 +316,7 @@ pub struct Subscriber<T: Message> {
     listener: Option<Listener<ipc::Service>>,
     /// Sequence bookkeeping and counters, in one cell (one borrow per sample).
     track: RefCell<(SeqTracker, SubscriberStats)>,
+    _release: Arc<DomainRelease>,
 }
 
 impl<T: Message> fmt::Debug for Subscriber<T> {
@@ -355,6 +359,7 @@ impl<T: Message> Subscriber<T> {
             port,
             listener,
             track: RefCell::new((SeqTracker::default(), SubscriberStats::default())),
+            _release: node.release.clone(),
         })
     }
 

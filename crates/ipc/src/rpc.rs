@@ -4,6 +4,7 @@
 use std::cell::Cell;
 use std::fmt;
 use std::ops::Deref;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use iceoryx2::active_request::ActiveRequest;
@@ -19,7 +20,7 @@ use pbt_msgs::qos::wake_id;
 use pbt_msgs::{monotonic_ns, Message, RpcTopic};
 
 use crate::error::{OpenError, ReceiveError, SendError};
-use crate::node::Node;
+use crate::node::{DomainRelease, Node};
 use crate::pubsub::port_error;
 use crate::services::{self, RpcFactory};
 
@@ -59,6 +60,7 @@ pub struct Client<Req: Message, Resp: Message> {
     notifier: Notifier<ipc::Service>,
     listener: Listener<ipc::Service>,
     sequence: Cell<u64>,
+    _release: Arc<DomainRelease>,
 }
 
 impl<Req: Message, Resp: Message> fmt::Debug for Client<Req, Resp> {
@@ -96,6 +98,7 @@ impl<Req: Message, Resp: Message> Client<Req, Resp> {
             notifier,
             listener,
             sequence: Cell::new(0),
+            _release: node.release.clone(),
         })
     }
 
@@ -194,6 +197,7 @@ pub struct Server<Req: Message, Resp: Message> {
     notifier: Notifier<ipc::Service>,
     listener: Listener<ipc::Service>,
     sequence: Cell<u64>,
+    _release: Arc<DomainRelease>,
 }
 
 impl<Req: Message, Resp: Message> fmt::Debug for Server<Req, Resp> {
@@ -229,6 +233,7 @@ impl<Req: Message, Resp: Message> Server<Req, Resp> {
             notifier,
             listener,
             sequence: Cell::new(0),
+            _release: node.release.clone(),
         })
     }
 

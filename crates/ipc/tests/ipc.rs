@@ -584,3 +584,13 @@ fn a_launcher_sees_a_killed_node_go_stale_and_a_stopped_one_leave() {
     watch.success();
     assert_no_files(&arm);
 }
+
+#[test]
+fn ports_outliving_their_node_still_leave_the_arm_clean() {
+    let arm = unique_arm("drop-order");
+    let mut p = Proc::testnode(&arm, &["drop-node-first"]);
+    p.ready();
+    assert_eq!(p.json()["received"], true);
+    p.success();
+    assert_no_files(&arm);
+}

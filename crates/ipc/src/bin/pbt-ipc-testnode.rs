@@ -132,6 +132,9 @@ enum Mode {
         #[arg(long, default_value_t = 30.0)]
         timeout: f64,
     },
+    /// Drop the node before its ports (as a struct with the node as first field does), then
+    /// publish once and exit: the arm must still be left clean.
+    DropNodeFirst,
     /// Run a cycle loop publishing heartbeats until a signal or --cycles.
     Cycle {
         #[arg(long)]
@@ -500,6 +503,15 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
                 }
             }
             bail!("node {name} was never seen or never went away");
+        }
+        Mode::DropNodeFirst => {
+            let node = Node::new(&ns, "test-drop-order")?;
+            let publisher = node.publisher(&ns.module_state(1)?)?;
+            let sub = node.subscriber(&ns.module_state(1)?)?;
+            ready(&node);
+            drop(node);
+            publisher.publish(&expected_state(1, 1, 0.0))?;
+            out(json!({"received": sub.next()?.is_some()}));
         }
         Mode::Cycle {
             name,
