@@ -25,6 +25,18 @@ impl SplitMix64 {
     pub fn next_f64(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
+
+    /// Uniform in [0, 1); the same as [`SplitMix64::next_f64`].
+    pub fn uniform(&mut self) -> f64 {
+        self.next_f64()
+    }
+
+    /// Standard normal from two uniforms (Box–Muller, cosine branch).
+    pub fn gaussian(&mut self) -> f64 {
+        let u1 = self.next_f64().max(1e-300);
+        let u2 = self.next_f64();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
 }
 
 /// `count` joint vectors, sample-major: `q[s][j] = lo_j + (hi_j − lo_j)·u[s·n + j]`.
