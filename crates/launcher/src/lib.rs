@@ -432,6 +432,8 @@ impl Launch {
                 if Instant::now() >= until {
                     self.procs[i].backoff_until = None;
                     self.procs[i].restarts += 1;
+                    let n = self.procs[i].restarts;
+                    rename_recording(&mut self.procs[i].spec, n);
                     self.start_one(i)?;
                     self.wait_ready(i)?;
                     let name = self.procs[i].spec.name.clone();
@@ -524,6 +526,20 @@ impl Launch {
             elapsed,
             processes,
             leftover_files: namespace_files(&ns),
+        }
+    }
+}
+
+/// A restarted logger must not overwrite the recording of its first life: `run.rrd` becomes
+/// `run.restart1.rrd`, and so on.
+fn rename_recording(spec: &mut ProcessSpec, restart: u32) {
+    if let Some(k) = spec.args.iter().position(|a| a == "--save") {
+        if let Some(path) = spec.args.get_mut(k + 1) {
+            let p = PathBuf::from(path.as_str());
+            let base = p.file_stem().and_then(|s| s.to_str()).unwrap_or("run");
+            let base = base.split(".restart").next().unwrap_or(base).to_string();
+            let name = format!("{base}.restart{restart}.rrd");
+            *path = p.with_file_name(name).display().to_string();
         }
     }
 }
@@ -639,4 +655,23 @@ fn process_specs(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_restarted_logger_writes_a_new_file() {
+        let mut spec = ProcessSpec {
+            name: "logger".into(),
+            program: PathBuf::from("pbt-logger"),
+            args: vec!["--save".into(), "/tmp/x/run.rrd".into()],
+            heartbeats: true,
+        };
+        rename_recording(&mut spec, 1);
+        assert_eq!(spec.args[1], "/tmp/x/run.restart1.rrd");
+        rename_recording(&mut spec, 2);
+        assert_eq!(spec.args[1], "/tmp/x/run.restart2.rrd");
+    }
 }
