@@ -268,3 +268,42 @@ fn driver_plugin_is_hot_swapped_and_a_broken_one_refused_while_the_arm_runs() {
         "no restart: the running plugin kept the arm: {row}"
     );
 }
+
+#[test]
+fn launch_records_an_rrd_that_rerun_reads_back() {
+    let ns = namespace("rrd");
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("run.rrd");
+    let task = root().join("tests/e2e/tasks/short.toml");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--record",
+            rrd.to_str().unwrap(),
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    );
+    let (code, out) = l.finish(Duration::from_secs(180));
+    assert_eq!(code, 0, "{out}");
+    assert!(
+        out.contains(&format!("recording: {}", rrd.display())),
+        "{out}"
+    );
+    let check = std::process::Command::new("python3")
+        .arg(root().join("tests/e2e/check_launch_rrd.py"))
+        .arg(&rrd)
+        .arg("2")
+        .output()
+        .expect("python3 with rerun-sdk (pip install -r tools/requirements.txt)");
+    assert!(
+        check.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&check.stdout),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -9,6 +9,8 @@ pub const WORLD: &str = "world";
 pub const FRAMES_ROOT: &str = "world/arm/frames";
 /// The end effector's trail (a line strip in world coordinates).
 pub const EE_TRAIL: &str = "world/arm/ee_trail";
+/// The end-effector path of the newest planned trajectory.
+pub const PLANNED_PATH: &str = "world/arm/planned_path";
 /// Events of every node as a text log.
 pub const EVENTS: &str = "events";
 /// The logger's own messages (gaps, drops, new publishers).

@@ -385,3 +385,83 @@ mod tests {
         assert_eq!(g.period_ns, 20_000_000);
     }
 }
+
+/// Collects a trajectory's segments and turns the complete trajectory into the end-effector path
+/// it plans, sampled with the planner's own quintics and the arm's FK.
+#[derive(Debug)]
+pub struct PlannedPaths {
+    arm: Arm,
+    pending: std::collections::BTreeMap<u64, Vec<pbt_msgs::TrajectorySegment>>,
+}
+
+impl PlannedPaths {
+    /// For `arm`.
+    pub fn new(arm: Arm) -> Self {
+        PlannedPaths {
+            arm,
+            pending: std::collections::BTreeMap::new(),
+        }
+    }
+
+    /// Takes one segment; the path once its trajectory is complete.
+    pub fn add(&mut self, seg: &pbt_msgs::TrajectorySegment) -> Option<Vec<[f32; 3]>> {
+        let list = self.pending.entry(seg.trajectory_id).or_default();
+        list.push(*seg);
+        if (list.len() as u32) < seg.segment_count {
+            return None;
+        }
+        let mut segs = self.pending.remove(&seg.trajectory_id)?;
+        segs.sort_by_key(|s| s.segment_index);
+        // Old incomplete trajectories (a lost segment) must not pile up.
+        self.pending.retain(|id, _| *id > seg.trajectory_id);
+        let n_units = self.arm.spec().n_units();
+        let mut points = Vec::new();
+        for s in &segs {
+            let n = usize::from(s.n_joints).min(pbt_msgs::MAX_JOINTS);
+            let Ok(modes) = pbt_model::ModeString::from_bits(s.modes, n_units) else {
+                continue;
+            };
+            let dur = s.duration_ns as f64 * 1e-9;
+            let polys: Vec<pbt_planning::Quintic> = (0..n)
+                .map(|j| {
+                    pbt_planning::Quintic::new(
+                        s.q_start[j],
+                        s.qd_start[j],
+                        s.qdd_start[j],
+                        s.q_end[j],
+                        s.qd_end[j],
+                        s.qdd_end[j],
+                        dur,
+                    )
+                })
+                .collect();
+            let steps = 40;
+            for k in 0..=steps {
+                let t = dur * f64::from(k) / f64::from(steps);
+                let q: Vec<f64> = polys.iter().map(|p| p.eval(t).0).collect();
+                if let Ok(p) = self.arm.ee(&q, &modes) {
+                    points.push([p.x as f32, p.y as f32, p.z as f32]);
+                }
+            }
+        }
+        (points.len() >= 2).then_some(points)
+    }
+}
+
+impl Geometry {
+    /// Logs the planned end-effector path (replacing the previous plan's).
+    pub fn log_planned_path(
+        &mut self,
+        rec: &RecordingStream,
+        t: RowTime,
+        points: Vec<[f32; 3]>,
+    ) -> Result<(), LogError> {
+        let columns = rerun::LineStrips3D::new([points])
+            .with_radii([0.003f32])
+            .with_colors([rerun::Color::from_rgb(60, 180, 75)])
+            .columns_of_unit_batches()
+            .map_err(|e| LogError::rerun(entity::PLANNED_PATH, e))?;
+        rec.send_columns(entity::PLANNED_PATH, crate::columns::index_of(t), columns)
+            .map_err(|e| LogError::rerun(entity::PLANNED_PATH, e))
+    }
+}

@@ -13,7 +13,8 @@ use pbt_ipc::{Node, ReceiveError, SeqStatus, Subscriber};
 
 use crate::error::SubscribeError;
 use pbt_msgs::{
-    ArmKinematics, DynamicsOutput, Event, Heartbeat, Message, ModuleCommand, ModuleState, Namespace,
+    ArmKinematics, DynamicsOutput, Event, Heartbeat, Message, ModuleCommand, ModuleState,
+    Namespace, TrajectorySegment,
 };
 
 /// Which topic a sample came from.
@@ -31,6 +32,8 @@ pub enum Source {
     Heartbeat,
     /// `events`.
     Events,
+    /// `trajectory` (segments the executor is given).
+    Trajectory,
 }
 
 impl Source {
@@ -43,6 +46,7 @@ impl Source {
             Source::Dynamics => "dynamics".into(),
             Source::Heartbeat => "heartbeat".into(),
             Source::Events => "events".into(),
+            Source::Trajectory => "trajectory".into(),
         }
     }
 
@@ -54,6 +58,7 @@ impl Source {
             Source::Dynamics => 3,
             Source::Heartbeat => 4,
             Source::Events => 5,
+            Source::Trajectory => 6,
         }
     }
 }
@@ -77,6 +82,8 @@ pub enum Sample {
     Heartbeat(Box<Heartbeat>, SeqStatus),
     /// An event of any node.
     Event(Box<Event>, SeqStatus),
+    /// A segment of a planned trajectory.
+    Trajectory(Box<TrajectorySegment>, SeqStatus),
 }
 
 impl Sample {
@@ -89,6 +96,7 @@ impl Sample {
             Sample::Dynamics(..) => Source::Dynamics,
             Sample::Heartbeat(..) => Source::Heartbeat,
             Sample::Event(..) => Source::Events,
+            Sample::Trajectory(..) => Source::Trajectory,
         }
     }
 
@@ -101,27 +109,29 @@ impl Sample {
             Sample::Dynamics(d, _) => d.header(),
             Sample::Heartbeat(h, _) => h.header(),
             Sample::Event(e, _) => e.header(),
+            Sample::Trajectory(t, _) => t.header(),
         }
     }
 }
 
 /// Kinds of topic in [`Counters`] (state, command, kinematics, dynamics, heartbeat, events).
-pub const KINDS: [&str; 6] = [
+pub const KINDS: [&str; 7] = [
     "state",
     "command",
     "kinematics",
     "dynamics",
     "heartbeat",
     "events",
+    "trajectory",
 ];
 
 /// Counters shared between the receiving thread and the writer.
 #[derive(Debug, Default)]
 pub struct Counters {
     /// Samples taken from iceoryx2, per kind of topic.
-    pub received: [AtomicU64; 6],
+    pub received: [AtomicU64; 7],
     /// Samples dropped because the queue to the writer was full, per kind.
-    pub dropped: [AtomicU64; 6],
+    pub dropped: [AtomicU64; 7],
     /// Samples the writer has taken from the queue.
     pub dequeued: AtomicU64,
     /// Polls of all subscribers.
@@ -157,6 +167,7 @@ pub struct Receiver {
     dynamics: Subscriber<DynamicsOutput>,
     heartbeat: Subscriber<Heartbeat>,
     events: Subscriber<Event>,
+    trajectory: Subscriber<TrajectorySegment>,
     counters: Arc<Counters>,
     disconnected: bool,
 }
@@ -191,6 +202,7 @@ impl Receiver {
             dynamics: node.subscriber(&ns.dynamics())?,
             heartbeat: node.subscriber(&ns.heartbeat())?,
             events: node.subscriber(&ns.events())?,
+            trajectory: node.subscriber(&ns.trajectory())?,
             counters,
             disconnected: false,
         })
@@ -198,7 +210,7 @@ impl Receiver {
 
     /// Topics subscribed to.
     pub fn topics(&self) -> usize {
-        2 * self.states.len() + 4
+        2 * self.states.len() + 5
     }
 
     /// True once the writer went away (the queue's receiving end was dropped).
@@ -249,6 +261,13 @@ impl Receiver {
             &mut self.disconnected,
             |v, st| Sample::Event(Box::new(*v), st),
         )?;
+        n += drain(
+            &mut self.trajectory,
+            tx,
+            &self.counters,
+            &mut self.disconnected,
+            |v, st| Sample::Trajectory(Box::new(*v), st),
+        )?;
         self.counters.polls.fetch_add(1, Ordering::Relaxed);
         Ok(n)
     }
@@ -297,6 +316,7 @@ pub fn topic_names(ns: &Namespace, modules: usize) -> Vec<String> {
         ns.dynamics().name().to_string(),
         ns.heartbeat().name().to_string(),
         ns.events().name().to_string(),
+        ns.trajectory().name().to_string(),
     ] {
         v.push(t);
     }

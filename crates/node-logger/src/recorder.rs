@@ -232,9 +232,9 @@ impl NodeSeries {
 #[derive(Debug, Clone, Default)]
 pub struct RecorderStats {
     /// Samples ingested per kind of topic (`receiver::KINDS` order).
-    pub ingested: [u64; 6],
+    pub ingested: [u64; 7],
     /// Samples that never arrived (gaps in the sequence numbers) per kind.
-    pub missed: [u64; 6],
+    pub missed: [u64; 7],
     /// Publisher restarts seen (a sequence starting over, a new publisher after the first).
     pub restarts: u64,
     /// Lag from a sample's stamp to the writer taking it `[ns]`.
@@ -272,6 +272,7 @@ pub struct Recorder {
     rec: RecordingStream,
     spec: ArmSpec,
     geometry: Geometry,
+    planned: crate::geometry::PlannedPaths,
     modules: Vec<ModuleSeries>,
     ee: ScalarSeries,
     manipulability: ScalarSeries,
@@ -291,7 +292,7 @@ pub struct Recorder {
     tick: i64,
     interval_lag: Histogram,
     oldest_unflushed_ns: Option<u64>,
-    last_log_ns: [u64; 6],
+    last_log_ns: [u64; 7],
     suppressed: u64,
     seen: BTreeSet<Source>,
 }
@@ -327,6 +328,7 @@ impl Recorder {
         };
         Ok(Self {
             geometry: Geometry::new(Arm::new(spec), opts.geometry),
+            planned: crate::geometry::PlannedPaths::new(Arm::new(spec)),
             modules,
             ee: ScalarSeries::new(
                 entity::arm("ee_position"),
@@ -391,7 +393,7 @@ impl Recorder {
             tick: 0,
             interval_lag: Histogram::default(),
             oldest_unflushed_ns: None,
-            last_log_ns: [0; 6],
+            last_log_ns: [0; 7],
             suppressed: 0,
             seen: BTreeSet::new(),
             spec: spec.clone(),
@@ -483,6 +485,14 @@ impl Recorder {
                     self.stats.missed[kind] += missed;
                 }
                 self.heartbeat(t, &hb)?;
+            }
+            Sample::Trajectory(seg, st) => {
+                if let SeqStatus::Gap { missed } = st {
+                    self.stats.missed[kind] += missed;
+                }
+                if let Some(points) = self.planned.add(&seg) {
+                    self.geometry.log_planned_path(&self.rec, t, points)?;
+                }
             }
             Sample::Event(e, st) => {
                 if let SeqStatus::Gap { missed } = st {
@@ -930,5 +940,6 @@ fn kind_index(s: Source) -> usize {
         Source::Dynamics => 3,
         Source::Heartbeat => 4,
         Source::Events => 5,
+        Source::Trajectory => 6,
     }
 }
