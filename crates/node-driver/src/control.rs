@@ -89,6 +89,7 @@ pub struct Controller {
     state: ModuleState,
     theta_rate: f64,
     notices: Vec<Notice>,
+    feed_forward: [f64; 2],
 }
 
 fn wrap(a: f64) -> f64 {
@@ -131,7 +132,17 @@ impl Controller {
             state,
             theta_rate: 0.0,
             notices: Vec::new(),
+            feed_forward: [0.0; 2],
         }
+    }
+
+    /// The dynamics process's joint torques for this module `[N·m]` (gravity compensation and
+    /// the trajectory's feed-forward), added to the command's own feed-forward while following;
+    /// `None` when there is no fresh one.
+    pub fn set_feed_forward(&mut self, tau: Option<[f64; 2]>) {
+        self.feed_forward = tau
+            .filter(|t| t.iter().all(|x| x.is_finite()))
+            .unwrap_or([0.0; 2]);
     }
 
     /// The module's parameters.
@@ -356,8 +367,8 @@ impl Controller {
                 c.theta_rad,
                 c.phi_rate_rad_s,
                 c.theta_rate_rad_s,
-                c.phi_torque_ff_nm,
-                c.theta_torque_ff_nm,
+                c.phi_torque_ff_nm + self.feed_forward[0],
+                c.theta_torque_ff_nm + self.feed_forward[1],
                 c.control(),
             ),
             _ => {
@@ -588,6 +599,25 @@ mod tests {
         assert!((m.motors[1].position_rad - 0.9).abs() < 1e-12);
         assert_eq!(m.motors[1], m.motors[2], "pair in sync");
         assert_eq!(m.motors[3].position_rad, 0.0);
+    }
+
+    #[test]
+    fn dynamics_feed_forward_is_added_while_following_only() {
+        let mut c = ctl();
+        c.update(&fb(0.8, clutch::RELEASED), 1000 * MS);
+        c.on_command(&cmd(1, 1000 * MS, 0.6, 0));
+        c.set_feed_forward(Some([0.5, -6.0]));
+        let m = c.commands(1001 * MS);
+        // P mode, linear pair: τ_m = 2 τ_θ / r_lin / 2 motors = 2·(−6)/3/2 = −2 N·m each.
+        assert!(
+            (m.motors[1].torque_nm + 2.0).abs() < 1e-12,
+            "{:?}",
+            m.motors[1]
+        );
+        assert!((m.motors[0].torque_nm - 0.5).abs() < 1e-12);
+        c.estop();
+        let m = c.commands(1002 * MS);
+        assert_eq!(m.motors[1].torque_nm, 0.0, "no feed-forward while holding");
     }
 
     #[test]

@@ -361,6 +361,9 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
     let state_pub = node.publisher(&ns.module_state(k)?)?;
     let cmd_sub = node.subscriber(&ns.module_command(k)?)?;
     let ev_sub = node.subscriber(&ns.events())?;
+    let dyn_sub = node.subscriber(&ns.dynamics())?;
+    let mut dynamics: Option<pbt_msgs::DynamicsOutput> = None;
+    let (j_phi, j_theta) = (opts.arm.phi_index(k - 1), opts.arm.theta_index(k - 1));
     let ev_pub = node.publisher(&ns.events())?;
     let server = node.server(&driver_service(&ns, k)?)?;
     let period_ns = wake_ns(opts.rate_hz);
@@ -467,6 +470,18 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
                 _ => {}
             }
         }
+        // Feed-forward from the dynamics process: only a fresh one computed in this mode.
+        if let Ok(Some(d)) = dyn_sub.latest_value() {
+            dynamics = Some(d);
+        }
+        let mode_bit = u8::from(st.ctl.mode() == Mode::Bending);
+        let ff = dynamics.filter(|d| {
+            now.saturating_sub(d.header.stamp_ns) < 20_000_000
+                && (d.modes >> (k - 1)) & 1 == mode_bit
+                && usize::from(d.n_joints) > j_theta
+        });
+        st.ctl
+            .set_feed_forward(ff.map(|d| [d.joint_torque_nm[j_phi], d.joint_torque_nm[j_theta]]));
         // 4. Limits, interlock, watchdog → motor commands → write.
         let commands = st.ctl.commands(now);
         if failure.is_none() {
