@@ -28,6 +28,33 @@ impl Axes {
     }
 }
 
+/// Accumulates `J Jᵀ` during the forward pass without storing J: a revolute column is
+/// `c = a × (p − o) = −([p]× a + b)` with `b = a × o`, so `Σ c cᵀ = P A Pᵀ + P C + Cᵀ Pᵀ + B`
+/// with `P = [p]×`, `A = Σ a aᵀ`, `C = Σ a bᵀ`, `B = Σ b bᵀ`; scissor columns add directly.
+struct JjtSums {
+    a: Matrix3<f64>,
+    c: Matrix3<f64>,
+    b: Matrix3<f64>,
+    direct: Matrix3<f64>,
+}
+
+impl Visit for JjtSums {
+    #[inline]
+    fn joint(&mut self, _index: usize, axis: JointAxis) {
+        match axis {
+            JointAxis::Revolute { origin, axis } => {
+                let b = axis.cross(&origin);
+                self.a += axis * axis.transpose();
+                self.c += axis * b.transpose();
+                self.b += b * b.transpose();
+            }
+            JointAxis::Scissor { axis, rate } => {
+                self.direct += axis * axis.transpose() * (rate * rate);
+            }
+        }
+    }
+}
+
 /// Translational manipulability `w = sqrt(det(J Jᵀ))` of a 3×n Jacobian (0 when rank < 3).
 pub fn manipulability_of(jjt: &Matrix3<f64>) -> f64 {
     jjt.determinant().max(0.0).sqrt()
@@ -52,6 +79,22 @@ impl Arm {
             j.set_column(k, &col);
         }
         (pose, j)
+    }
+
+    /// End-effector pose and `J Jᵀ` (3×3) in one forward pass, without forming J.
+    #[inline]
+    pub(crate) fn ee_and_jjt(&self, q: &[f64], modes: &[Mode]) -> (Pose, Matrix3<f64>) {
+        let mut v = JjtSums {
+            a: Matrix3::zeros(),
+            c: Matrix3::zeros(),
+            b: Matrix3::zeros(),
+            direct: Matrix3::zeros(),
+        };
+        let pose = self.walk(q, modes, &mut v);
+        let p = pose.p.cross_matrix();
+        let pc = p * v.c;
+        let jjt = p * v.a * p.transpose() + pc + pc.transpose() + v.b + v.direct;
+        (pose, jjt)
     }
 
     /// Translational Jacobian `∂p_ee/∂q` (3×n).
@@ -90,7 +133,7 @@ impl Arm {
     /// Yoshikawa translational manipulability `sqrt(det(J Jᵀ))`, J the 3×n translational Jacobian.
     pub fn manipulability(&self, q: &[f64], modes: &ModeString) -> Result<f64, KinematicsError> {
         self.check(q, modes)?;
-        let (_, j) = self.jacobian_fixed(q, modes.modes());
-        Ok(manipulability_of(&(j * j.transpose())))
+        let (_, jjt) = self.ee_and_jjt(q, modes.modes());
+        Ok(manipulability_of(&jjt))
     }
 }

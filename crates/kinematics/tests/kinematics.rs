@@ -438,3 +438,20 @@ fn bad_inputs_are_typed_errors() {
     let e = arm.ee(&[0.0; 5], &modes("PP")).unwrap_err().to_string();
     assert!(e.contains("[φ1, θ1, φ2, θ2]"), "{e}");
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(128))]
+
+    /// The accumulated J Jᵀ behind `manipulability` equals the one formed from the Jacobian.
+    #[test]
+    fn manipulability_equals_sqrt_det_of_the_formed_jacobian(m in mode_strategy(3), u in proptest::collection::vec(0.02f64..0.98, 6)) {
+        let spec = ArmSpec::from_units("t", vec![UnitSpec::from_size(Size::Large), UnitSpec::from_size(Size::Medium), UnitSpec::from_size(Size::Small)]);
+        let arm = Arm::new(&spec);
+        let m: ModeString = m.parse().unwrap();
+        let q = q_for(&spec, &m, &u);
+        let j = arm.jacobian(&q, &m).unwrap();
+        let w = (&j * j.transpose()).determinant().max(0.0).sqrt();
+        let ours = arm.manipulability(&q, &m).unwrap();
+        prop_assert!((ours - w).abs() <= 1e-9 * w.max(1e-6), "{} vs {}", ours, w);
+    }
+}

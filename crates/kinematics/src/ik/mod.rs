@@ -155,11 +155,11 @@ impl Arm {
             let k = self.spec().phi_index(i);
             q[k] = crate::wrap_angle(q[k]);
         }
-        let (pose, j) = self.jacobian_fixed(&q, modes.modes());
+        let (pose, jjt) = self.ee_and_jjt(&q, modes.modes());
         IkSolution {
             modes: *modes,
             residual_m: (pose.p - target).norm(),
-            manipulability: crate::manipulability_of(&(j * j.transpose())),
+            manipulability: crate::manipulability_of(&jjt),
             q,
         }
     }
