@@ -107,9 +107,8 @@ fn main() -> Result<()> {
                 theta_rad: th,
                 ..Default::default()
             };
-            let r = p.publish_stamped(&s, stamp)?;
+            p.publish_stamped(&s, stamp)?;
             if i == 0 && Instant::now() > t0 + warmup {
-                let _ = r;
                 sent.insert(p.sequence(), stamp);
             }
         }
