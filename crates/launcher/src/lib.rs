@@ -238,9 +238,13 @@ impl Launch {
             started: Instant::now(),
             out,
         };
-        let cleaned = format!("{report:?}");
+        let cleaned = match (report.cleaned.len(), report.failed.len()) {
+            (0, 0) => "no dead nodes to clean".to_string(),
+            (c, 0) => format!("cleaned {c} dead node(s) of an earlier run"),
+            (c, f) => format!("cleaned {c} dead node(s), {f} could not be cleaned"),
+        };
         launch.say(&format!(
-            "pbt launch: arm {} in namespace {} ({} processes); dead-node cleanup: {cleaned}",
+            "pbt launch: arm {} in namespace {} ({} processes); {cleaned}",
             launch.spec.name,
             launch.ns.arm(),
             launch.procs.len()
@@ -337,6 +341,7 @@ impl Launch {
             if let Some(child) = self.procs[i].child.as_mut() {
                 if let Ok(Some(status)) = child.try_wait() {
                     self.procs[i].child = None;
+                    self.procs[i].ended = format!("{} during start-up", process::describe(status));
                     return Err(LaunchError::Start {
                         name,
                         reason: format!("exited during start-up ({})", process::describe(status)),
