@@ -169,27 +169,6 @@ fn shifted(body: &Body, dz: f64) -> Body {
     b
 }
 
-/// Host link k's body in the link frame (after Rz(q_k)), as the URDF export builds it: the COM
-/// given in DH frame k and an isotropic inertia `0.4 m r²` with r = 0.05 m.
-fn host_body(
-    masses: &[f64; 6],
-    coms: &[[f64; 3]; 6],
-    dh: &pbt_model::DhTable,
-    k: usize,
-) -> (Body, M3, V3) {
-    let (sa, ca) = dh.alpha[k].sin_cos();
-    let r = M3::new(1.0, 0.0, 0.0, 0.0, ca, -sa, 0.0, sa, ca);
-    let p = V3::new(dh.a[k], 0.0, dh.d[k]);
-    let com = p + r * V3::from(coms[k]);
-    let radius = 0.05;
-    let body = Body {
-        mass: masses[k],
-        com,
-        inertia: M3::identity() * (0.4 * masses[k] * radius * radius),
-    };
-    (body, r, p)
-}
-
 fn rods(u: &UnitSpec) -> [Rod; 4] {
     let lower = 0.5 * u.lower_mass();
     let upper = 0.5 * u.upper_mass();
@@ -231,7 +210,8 @@ impl Chain {
         let mut next_p = V3::zeros();
         if let Some(h) = &spec.host {
             for k in 0..6 {
-                let (body, r, p) = host_body(&h.masses, &h.coms, &h.dh, k);
+                let body = h.link_body(k);
+                let (r, p) = h.link_offset(k);
                 links.push(Link {
                     fixed_r: next_r,
                     fixed_p: next_p,

@@ -143,13 +143,7 @@ pub fn export(arm: &Arm, modes: &ModeString, q: &[f64]) -> Result<String, Kinema
             fixed.tz(h.dh.d[k]);
             fixed.tx(h.dh.a[k]);
             fixed.rx(h.dh.alpha[k]);
-            let com = fixed.point(Vector3::from(h.coms[k]));
-            let r = 0.05;
-            let body = Body {
-                mass: h.masses[k],
-                com,
-                inertia: Matrix3::identity() * (0.4 * h.masses[k] * r * r),
-            };
+            let body = h.link_body(k);
             let link = format!("host_link{}", k + 1);
             w.link(&link, Some(&body));
             w.joint(

@@ -4,7 +4,7 @@
 //! cylinders of length l. In P mode the scissor is a rhombus of four rods of 15 % each, which at
 //! θ = 0 is exactly the two half-links.
 
-use crate::spec::UnitSpec;
+use crate::spec::{HostArm, UnitSpec};
 use nalgebra::{Matrix3, Vector3};
 
 /// A rigid body in some frame: mass `[kg]`, centre of mass `[m]`, inertia about the COM `[kg·m²]`.
@@ -135,6 +135,28 @@ impl UnitSpec {
     /// The whole rhombus as one rigid body at opening θ, in the `motor_top` frame.
     pub fn scissor_body(&self, theta: f64) -> Body {
         Body::combine(&self.scissor_rods(theta))
+    }
+}
+
+impl HostArm {
+    /// Link k's fixed transform from its frame (DH frame k−1 turned by q_k) to DH frame k:
+    /// `Tz(d_k)·Tx(a_k)·Rx(α_k)` as (rotation, translation).
+    pub fn link_offset(&self, k: usize) -> (Matrix3<f64>, Vector3<f64>) {
+        let (sa, ca) = self.dh.alpha[k].sin_cos();
+        let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, ca, -sa, 0.0, sa, ca);
+        (r, Vector3::new(self.dh.a[k], 0.0, self.dh.d[k]))
+    }
+
+    /// Link k's body in its own frame: the published mass and COM (given in DH frame k) and, as
+    /// Universal Robots publish no inertia tensors, an isotropic `0.4 m r²` with r = 0.05 m.
+    pub fn link_body(&self, k: usize) -> Body {
+        let (r, p) = self.link_offset(k);
+        let radius = 0.05;
+        Body {
+            mass: self.masses[k],
+            com: p + r * Vector3::from(self.coms[k]),
+            inertia: Matrix3::identity() * (0.4 * self.masses[k] * radius * radius),
+        }
     }
 }
 

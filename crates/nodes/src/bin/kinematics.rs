@@ -65,11 +65,8 @@ fn run(args: Args) -> Result<()> {
         for (j, v) in q.iter().enumerate().take(MAX_JOINTS) {
             msg.q[j] = *v;
         }
-        if let (Ok(frames), Ok(j), Ok(w)) = (
-            arm.frames(&q, &modes),
-            arm.jacobian(&q, &modes),
-            arm.manipulability(&q, &modes),
-        ) {
+        if let (Ok(frames), Ok(j)) = (arm.frames(&q, &modes), arm.jacobian(&q, &modes)) {
+            let w = pbt_kinematics::manipulability_of(&(&j * j.transpose()));
             for f in &frames {
                 let slot = match f.name {
                     FrameName::UnitBase => Some(UnitFrame::UnitBase),
