@@ -380,6 +380,18 @@ fn pbt_estop_latches_and_clears_every_module() {
     for m in [1, 2] {
         assert_ne!(flags(m) & 64, 0, "module {m} shows ESTOP (bit 6)");
     }
+    // A driver host killed while e-stopped comes back e-stopped.
+    let d1 = Launcher::pid_of(
+        l.seen
+            .iter()
+            .rev()
+            .find(|s| s.contains("ready  driver-1 "))
+            .expect("ready line"),
+    );
+    kill9(d1);
+    l.wait_for("driver-1 restarts with its e-stop latched");
+    l.wait_for("restarted driver-1");
+    assert_ne!(flags(1) & 64, 0, "the latch survived the restart");
     let out = pbt(&["estop", "--clear"]);
     assert!(
         out.status.success(),
@@ -394,6 +406,137 @@ fn pbt_estop_latches_and_clears_every_module() {
         .args(["-INT", &l.child.id().to_string()])
         .status();
     let (_, out) = l.finish();
+    assert!(out.contains("shared memory: clean"), "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}
+
+/// Sends `signal` (e.g. "-STOP") to `pid`.
+fn signal(pid: u32, signal: &str) {
+    let ok = std::process::Command::new("kill")
+        .args([signal, &pid.to_string()])
+        .status()
+        .expect("kill")
+        .success();
+    assert!(ok, "kill {signal} {pid}");
+}
+
+/// The arm config with a `[launch]` table appended, in a fresh file.
+fn config_with(tag: &str, launch: &str) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(root().join(ARM)).expect("arm config");
+    let dir = std::env::temp_dir().join(format!("pbt-e2e-{}-{tag}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("arm.toml");
+    std::fs::write(&path, format!("{text}\n[launch]\n{launch}\n")).unwrap();
+    path
+}
+
+#[test]
+fn a_hung_process_gets_sigterm_first_then_sigkill_and_is_restarted() {
+    let ns = namespace("hung");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--idle",
+            "--duration",
+            "60",
+        ],
+    );
+    l.wait_for("all 5 processes ready");
+    let pid = |l: &Launcher, name: &str| {
+        Launcher::pid_of(
+            l.seen
+                .iter()
+                .rev()
+                .find(|s| s.contains(&format!("ready  {name} ")))
+                .expect("ready line"),
+        )
+    };
+    // A stopped driver host is alive but silent. Let it go on after the SIGTERM: it handles it
+    // and stops in order (exit code 0), which still counts as a failure and is restarted.
+    let d1 = pid(&l, "driver-1");
+    signal(d1, "-STOP");
+    let hung = l.wait_for("hung   driver-1");
+    assert!(
+        hung.contains("no heartbeat") && hung.contains("SIGTERM"),
+        "{hung}"
+    );
+    signal(d1, "-CONT");
+    let ended = l.wait_for("ended  driver-1");
+    assert!(
+        ended.contains("exit code 0")
+            && ended.contains("after it hung")
+            && ended.contains("restarting"),
+        "an orderly stop after SIGTERM: {ended}"
+    );
+    l.wait_for("restarted driver-1");
+    // A stopped process cannot act on SIGTERM: SIGKILL follows after stop_grace_s.
+    let k = pid(&l, "kinematics");
+    let d2 = pid(&l, "driver-2");
+    signal(k, "-STOP");
+    l.wait_for("hung   kinematics");
+    l.wait_for("kill   kinematics");
+    let ended = l.wait_for("ended  kinematics");
+    assert!(ended.contains("SIGKILL"), "{ended}");
+    l.wait_for("restarted kinematics");
+    assert!(alive(d2), "driver-2 kept running through both");
+    let _ = std::process::Command::new("kill")
+        .args(["-INT", &l.child.id().to_string()])
+        .status();
+    let (_, out) = l.finish();
+    assert!(out.contains("shared memory: clean"), "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}
+
+#[test]
+fn restarts_back_off_and_the_launch_gives_up_after_max_restarts() {
+    let ns = namespace("giveup");
+    let config = config_with("giveup", "restart = { max_restarts = 2, backoff_ms = 400 }");
+    let mut l = Launcher::start(
+        config.to_str().unwrap(),
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--idle",
+            "--duration",
+            "120",
+        ],
+    );
+    l.wait_for("all 5 processes ready");
+    let mut waits = Vec::new();
+    for n in 0..3 {
+        let pid = Launcher::pid_of(
+            l.seen
+                .iter()
+                .rev()
+                .find(|s| s.contains("ready  kinematics "))
+                .expect("ready line"),
+        );
+        kill9(pid);
+        let ended = l.wait_for("ended  kinematics");
+        if n == 2 {
+            assert!(ended.contains("no restarts left"), "{ended}");
+            break;
+        }
+        let t0 = std::time::Instant::now();
+        l.wait_for("ready  kinematics");
+        waits.push(t0.elapsed());
+        l.wait_for(&format!("restarted kinematics (restart {})", n + 1));
+    }
+    // 400 ms before the first restart, doubled before the second.
+    assert!(waits[0] >= Duration::from_millis(400), "{waits:?}");
+    assert!(waits[1] >= Duration::from_millis(800), "{waits:?}");
+    let (code, out) = l.finish();
+    assert_eq!(code, 1, "{out}");
+    assert!(
+        out.contains("kinematics: giving up after 2 restart(s)"),
+        "{out}"
+    );
     assert!(out.contains("shared memory: clean"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }

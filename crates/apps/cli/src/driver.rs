@@ -30,6 +30,15 @@ pub enum DriverCommand {
         #[arg(long)]
         module: usize,
     },
+    /// Hand a module over: release its command-source lock so that the next publisher of
+    /// module commands (another executor, a teleoperation tool) takes over.
+    Release {
+        #[command(flatten)]
+        arm: crate::ipc::ArmNs,
+        /// Module number.
+        #[arg(long)]
+        module: usize,
+    },
 }
 
 pub fn driver(cmd: &DriverCommand) -> Result<ExitCode> {
@@ -42,6 +51,9 @@ pub fn driver(cmd: &DriverCommand) -> Result<ExitCode> {
         } => pbt_ipc::driver::request_swap(&arm.ns()?, *module, plugin, *timeout),
         DriverCommand::Reset { arm, module } => {
             pbt_ipc::driver::request_reset(&arm.ns()?, *module, Duration::from_secs(5))
+        }
+        DriverCommand::Release { arm, module } => {
+            pbt_ipc::driver::request_release(&arm.ns()?, *module, Duration::from_secs(5))
         }
     };
     let reply = match result {

@@ -101,6 +101,9 @@ pub struct LaunchConfig {
     pub ready_timeout_s: f64,
     /// Heartbeat silence after which a process counts as hung `[s]`. By default, 1 s.
     pub heartbeat_timeout_s: f64,
+    /// Time a hung process has to stop after SIGTERM (a driver host brakes and holds in its
+    /// orderly stop) before it gets SIGKILL `[s]`. By default, 2 s.
+    pub stop_grace_s: f64,
     /// Restart policy for every process.
     pub restart: RestartConfig,
     /// Recording sink. By default, `save`.
@@ -130,6 +133,7 @@ impl Default for LaunchConfig {
             rate_hz: 1000,
             ready_timeout_s: 20.0,
             heartbeat_timeout_s: 1.0,
+            stop_grace_s: 2.0,
             restart: RestartConfig::default(),
             rerun: RerunSink::Save,
             record: None,
@@ -167,6 +171,7 @@ impl LaunchConfig {
         for (f, v) in [
             ("ready_timeout_s", c.ready_timeout_s),
             ("heartbeat_timeout_s", c.heartbeat_timeout_s),
+            ("stop_grace_s", c.stop_grace_s),
             ("settle_timeout_s", c.settle_timeout_s),
         ] {
             if !(v.is_finite() && v > 0.0 && v <= 1e6) {

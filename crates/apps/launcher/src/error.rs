@@ -28,6 +28,9 @@ pub enum LaunchError {
     /// A service of the launcher could not be opened.
     #[error(transparent)]
     Open(#[from] pbt_ipc::OpenError),
+    /// A topic name could not be formed (an arm or module number out of range).
+    #[error(transparent)]
+    Name(#[from] pbt_msgs::NameError),
     /// Heartbeats could not be read.
     #[error(transparent)]
     Receive(#[from] pbt_ipc::ReceiveError),
@@ -51,7 +54,7 @@ pub enum LaunchError {
         reason: String,
     },
     /// A process failed more often than the restart policy allows.
-    #[error("{name} failed {restarts} time(s) ({last}); giving up")]
+    #[error("{name}: giving up after {restarts} restart(s); last end: {last}")]
     GaveUp {
         /// Process name.
         name: String,

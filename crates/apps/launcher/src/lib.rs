@@ -60,6 +60,14 @@ struct Managed {
     last_failure: String,
     last_heartbeat: Option<Heartbeat>,
     ended: String,
+    /// A (re)start waiting for its first heartbeat, since then; supervision goes on meanwhile.
+    starting: Option<Instant>,
+    /// SIGTERM sent to a hung process at that time, and why; SIGKILL follows after the grace.
+    stopping: Option<(Instant, String)>,
+    /// The module a driver host drives.
+    module: Option<usize>,
+    /// The module's newest state showed the e-stop: a restart keeps it latched.
+    estopped: bool,
 }
 
 /// A running launch.
@@ -71,6 +79,8 @@ pub struct Launch {
     monitor: HeartbeatMonitor,
     events: Publisher<Event>,
     procs: Vec<Managed>,
+    /// Each module's state, read to carry an e-stop latch across a driver host's restart.
+    states: Vec<(usize, pbt_ipc::Subscriber<pbt_msgs::ModuleState>)>,
     started: Instant,
     out: Box<dyn Write + Send>,
 }

@@ -54,6 +54,10 @@ impl Launch {
         let node = Node::new(&ns, "launcher")?;
         let monitor = HeartbeatMonitor::new(&node)?;
         let events = node.publisher(&ns.events())?;
+        let mut states = Vec::new();
+        for k in specs.iter().filter_map(driver_module) {
+            states.push((k, node.subscriber(&ns.module_state(k)?)?));
+        }
         let mut launch = Launch {
             spec,
             cfg,
@@ -64,6 +68,7 @@ impl Launch {
             procs: specs
                 .into_iter()
                 .map(|spec| Managed {
+                    module: driver_module(&spec),
                     spec,
                     child: None,
                     pid: 0,
@@ -73,8 +78,12 @@ impl Launch {
                     last_failure: String::new(),
                     last_heartbeat: None,
                     ended: "not started".into(),
+                    starting: None,
+                    stopping: None,
+                    estopped: false,
                 })
                 .collect(),
+            states,
             started: Instant::now(),
             out,
         };
@@ -128,4 +137,14 @@ impl Launch {
     pub fn process_names(&self) -> Vec<String> {
         self.procs.iter().map(|p| p.spec.name.clone()).collect()
     }
+}
+
+/// The module number of a driver host's process spec (`--module K`).
+fn driver_module(spec: &crate::ProcessSpec) -> Option<usize> {
+    let is_driver = spec
+        .program
+        .file_name()
+        .is_some_and(|f| f == crate::ProcessKind::Drivers.program());
+    let k = spec.args.iter().position(|a| a == "--module")?;
+    spec.args.get(k + 1)?.parse().ok().filter(|_| is_driver)
 }

@@ -51,6 +51,7 @@ impl crate::Launch {
             .collect();
         let ns = self.ns.clone();
         let elapsed = self.started.elapsed();
+        drop(self.states);
         drop(self.events);
         drop(self.monitor);
         drop(self.node);

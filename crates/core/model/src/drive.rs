@@ -79,9 +79,11 @@ pub mod fault {
     pub const DRIVER: u32 = 1 << 9;
     /// Two motors of one drive disagree by more than the pair tolerance.
     pub const PAIR_MISMATCH: u32 = 1 << 10;
+    /// A command was not followed: from a second source, stale, backward or stamped ahead.
+    pub const COMMAND_DROPPED: u32 = 1 << 11;
 
     /// Every bit with its lower-case name, in bit order.
-    pub const NAMES: [(u32, &str); 11] = [
+    pub const NAMES: [(u32, &str); 12] = [
         (OVER_TEMPERATURE, "over_temperature"),
         (OVER_CURRENT, "over_current"),
         (COMM_TIMEOUT, "comm_timeout"),
@@ -93,6 +95,7 @@ pub mod fault {
         (COMMAND_GAP, "command_gap"),
         (DRIVER, "driver"),
         (PAIR_MISMATCH, "pair_mismatch"),
+        (COMMAND_DROPPED, "command_dropped"),
     ];
 }
 

@@ -125,6 +125,20 @@ pub fn request_swap(
     }
 }
 
+/// Asks module `module`'s driver host to release its command-source lock: the next publisher
+/// of module commands takes over.
+pub fn request_release(
+    ns: &Namespace,
+    module: usize,
+    timeout: Duration,
+) -> Result<DriverReply, RequestError> {
+    let req = DriverRequest {
+        kind: pbt_msgs::REQUEST_RELEASE,
+        ..DriverRequest::default()
+    };
+    request(ns, module, &req, timeout)
+}
+
 /// Asks module `module`'s driver host to release a latched e-stop.
 pub fn request_reset(
     ns: &Namespace,

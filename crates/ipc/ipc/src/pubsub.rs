@@ -245,6 +245,11 @@ impl<T: Message> Received<T> {
         self.sample.payload()
     }
 
+    /// The publisher's unique port id (the source of the sample).
+    pub fn origin_id(&self) -> u128 {
+        self.sample.origin().value()
+    }
+
     /// The publisher's unique port id, hex.
     pub fn origin(&self) -> String {
         format!("{}", self.sample.origin())
@@ -376,6 +381,22 @@ impl<T: Message> Subscriber<T> {
     /// Publishers currently registered at the service.
     pub fn publishers(&self) -> usize {
         self.factory.dynamic_config().number_of_publishers()
+    }
+
+    /// Whether the publisher port `origin` (see [`Received::origin_id`]) is still registered at
+    /// the service: a process that ended in order has left, a killed one stays until the next
+    /// node's start-up cleans it away.
+    pub fn has_publisher(&self, origin: u128) -> bool {
+        let mut found = false;
+        self.factory.dynamic_config().list_publishers(|p| {
+            found = p.publisher_id.value() == origin;
+            if found {
+                iceoryx2::prelude::CallbackProgression::Stop
+            } else {
+                iceoryx2::prelude::CallbackProgression::Continue
+            }
+        });
+        found
     }
 
     /// The wake-up listener, to attach to a WaitSet (`waitset.attach_notification(l)`);

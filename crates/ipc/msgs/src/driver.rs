@@ -13,6 +13,9 @@ pub const REQUEST_SWAP: u8 = 1;
 pub const REQUEST_RESET: u8 = 2;
 /// [`DriverRequest::kind`]: report the running plugin and counters.
 pub const REQUEST_STATUS: u8 = 3;
+/// [`DriverRequest::kind`]: release the module's command-source lock, so that the next
+/// publisher of module commands takes over (the explicit hand-over).
+pub const REQUEST_RELEASE: u8 = 4;
 
 /// A request to a module's driver host.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -21,7 +24,7 @@ pub const REQUEST_STATUS: u8 = 3;
 pub struct DriverRequest {
     /// Sequence and send time.
     pub header: Header,
-    /// [`REQUEST_SWAP`], [`REQUEST_RESET`] or [`REQUEST_STATUS`].
+    /// [`REQUEST_SWAP`], [`REQUEST_RESET`], [`REQUEST_STATUS`] or [`REQUEST_RELEASE`].
     pub kind: u8,
     /// Always zero.
     pub pad0: [u8; 7],

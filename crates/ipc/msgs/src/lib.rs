@@ -43,7 +43,8 @@ mod text;
 
 pub use arm::{frame_index, ArmKinematics, DynamicsOutput, Pose, UnitFrame};
 pub use driver::{
-    DriverReply, DriverRequest, DRIVER_RPC, REQUEST_RESET, REQUEST_STATUS, REQUEST_SWAP,
+    DriverReply, DriverRequest, DRIVER_RPC, REQUEST_RELEASE, REQUEST_RESET, REQUEST_STATUS,
+    REQUEST_SWAP,
 };
 pub use health::{
     jitter_bucket, Event, EventKind, Heartbeat, NodeRunState, CODE_GRIPPER, CODE_TRAJECTORY_DONE,

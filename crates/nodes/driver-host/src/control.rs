@@ -65,6 +65,33 @@ pub enum HoldReason {
     Fault,
 }
 
+/// How far ahead of the local clock a command's stamp may be (the clock is system-wide, so only
+/// rounding separates sender and receiver) `[ns]`.
+pub const FUTURE_SKEW_NS: u64 = 1_000_000;
+
+/// Why a command was not taken (see [`Controller::on_command`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Dropped {
+    /// Its stamp lies ahead of the local clock.
+    #[error("stamped {} ms in the future", ahead_ns / 1_000_000)]
+    Future {
+        /// How far ahead `[ns]`.
+        ahead_ns: u64,
+    },
+    /// Its stamp is older than the command already taken.
+    #[error("stamped {} µs before the command it would replace", behind_ns / 1_000)]
+    Backward {
+        /// How much older `[ns]`.
+        behind_ns: u64,
+    },
+    /// It was already older than the watchdog age when it arrived.
+    #[error("{} ms old on arrival (stale)", age_ns / 1_000_000)]
+    Stale {
+        /// Its age `[ns]`.
+        age_ns: u64,
+    },
+}
+
 /// Something that happened in a cycle, for events and logs.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Notice {
@@ -85,6 +112,8 @@ pub struct Controller {
     switching: Option<(Mode, u64)>,
     clutch_request: u32,
     command: Option<ModuleCommand>,
+    /// Local monotonic time the newest command was taken `[ns]`: the watchdog's clock.
+    received_ns: u64,
     refused_sequence: u64,
     hold: Option<(f64, f64)>,
     hold_reason: Option<HoldReason>,
@@ -125,6 +154,7 @@ impl Controller {
             switching: None,
             clutch_request: clutch_request::KEEP,
             command: None,
+            received_ns: 0,
             refused_sequence: 0,
             hold: None,
             hold_reason: None,
@@ -202,14 +232,40 @@ impl Controller {
         self.hold = None;
     }
 
-    /// Takes a new command (the newest one counts).
-    pub fn on_command(&mut self, cmd: &ModuleCommand) {
+    /// Takes a new command received at `now_ns` (local time), or says why it is dropped: stamped
+    /// in the future, older than the command it would replace, or older than the watchdog age
+    /// on arrival. The watchdog then times the command from its receipt, not from its stamp.
+    pub fn on_command(&mut self, cmd: &ModuleCommand, now_ns: u64) -> Result<(), Dropped> {
+        let stamp = cmd.header.stamp_ns;
+        if stamp > now_ns.saturating_add(FUTURE_SKEW_NS) {
+            return Err(Dropped::Future {
+                ahead_ns: stamp - now_ns,
+            });
+        }
+        if let Some(prev) = &self.command {
+            if stamp < prev.header.stamp_ns {
+                return Err(Dropped::Backward {
+                    behind_ns: prev.header.stamp_ns - stamp,
+                });
+            }
+        }
+        let age = now_ns.saturating_sub(stamp);
+        if age > self.cfg.watchdog.as_nanos() as u64 {
+            return Err(Dropped::Stale { age_ns: age });
+        }
         self.command = Some(*cmd);
+        self.received_ns = now_ns;
+        Ok(())
     }
 
     /// Marks a gap in the command sequence (shown in the state's flags for one cycle).
     pub fn note_gap(&mut self) {
         self.flags |= fault::COMMAND_GAP;
+    }
+
+    /// Marks a command that was not followed (shown in the state's flags for one cycle).
+    pub fn note_dropped(&mut self) {
+        self.flags |= fault::COMMAND_DROPPED;
     }
 
     /// Sets (or clears, with `None`) a driver fault shown in the state for this cycle only
@@ -229,17 +285,6 @@ impl Controller {
     pub fn latch_fault(&mut self, bit: u32, text: &str) {
         self.feedback_fault
             .get_or_insert_with(|| (bit, text.to_string()));
-    }
-
-    /// Releases the e-stop only (an `EStopCleared` event); latched faults stay until a reset
-    /// through the driver service.
-    pub fn clear_estop(&mut self, now_ns: u64) {
-        if self.estop {
-            self.estop = false;
-            self.reset_ns = now_ns;
-            self.command = None;
-            self.hold = None;
-        }
     }
 
     /// Motor feedback → joint state; call once per cycle after `read`.
@@ -368,7 +413,7 @@ impl Controller {
         s.fault_text = FixedStr::new(text);
         self.theta_rate = if finite { theta_rate } else { 0.0 };
         // A gap and a clamped setpoint are shown once.
-        self.flags &= !(fault::COMMAND_GAP | fault::JOINT_LIMIT);
+        self.flags &= !(fault::COMMAND_GAP | fault::COMMAND_DROPPED | fault::JOINT_LIMIT);
         &self.state
     }
 
@@ -463,7 +508,7 @@ impl Controller {
         if cmd.header.stamp_ns < self.reset_ns {
             return Some(HoldReason::NoCommand);
         }
-        let age = now_ns.saturating_sub(cmd.header.stamp_ns);
+        let age = now_ns.saturating_sub(self.received_ns);
         if age > self.cfg.watchdog.as_nanos() as u64 {
             self.flags |= fault::COMMAND_LATE;
             self.text = format!(
@@ -672,7 +717,7 @@ mod tests {
     fn follows_a_command_and_maps_it_to_motors() {
         let mut c = ctl();
         c.update(&fb(0.8, clutch::RELEASED), 1000 * MS);
-        c.on_command(&cmd(1, 1000 * MS, 0.6, 0));
+        c.on_command(&cmd(1, 1000 * MS, 0.6, 0), 1000 * MS).unwrap();
         let m = c.commands(1001 * MS);
         assert_eq!(c.hold_reason(), None);
         assert!((m.motors[1].position_rad - 0.9).abs() < 1e-12);
@@ -684,7 +729,7 @@ mod tests {
     fn dynamics_feed_forward_is_added_while_following_only() {
         let mut c = ctl();
         c.update(&fb(0.8, clutch::RELEASED), 1000 * MS);
-        c.on_command(&cmd(1, 1000 * MS, 0.6, 0));
+        c.on_command(&cmd(1, 1000 * MS, 0.6, 0), 1000 * MS).unwrap();
         c.set_feed_forward(Some([0.5, -6.0]));
         let m = c.commands(1001 * MS);
         // P mode, linear pair: τ_m = 2 τ_θ / r_lin / 2 motors = 2·(−6)/3/2 = −2 N·m each.
@@ -705,7 +750,7 @@ mod tests {
         c.update(&fb(0.8, clutch::RELEASED), 1000 * MS);
         let mut k = cmd(1, 1000 * MS, -0.5, 0);
         k.theta_torque_ff_nm = 1e6;
-        c.on_command(&k);
+        c.on_command(&k, 1000 * MS).unwrap();
         let m = c.commands(1001 * MS);
         assert_eq!(m.motors[1].position_rad, 0.0, "θ clamped to P's range");
         assert!((m.motors[1].torque_nm - 120.0 / 1.5 / 2.0).abs() < 1e-9);
@@ -717,7 +762,8 @@ mod tests {
     fn interlock_refuses_an_early_clutch_switch() {
         let mut c = ctl();
         c.update(&fb(0.5, clutch::RELEASED), 1000 * MS);
-        c.on_command(&cmd(1, 1000 * MS, 0.0, MODE_REQUEST_BENDING));
+        c.on_command(&cmd(1, 1000 * MS, 0.0, MODE_REQUEST_BENDING), 1000 * MS)
+            .unwrap();
         let m = c.commands(1001 * MS);
         assert_eq!(c.hold_reason(), Some(HoldReason::Interlock));
         assert_eq!(m.clutch, clutch_request::KEEP);
@@ -731,7 +777,8 @@ mod tests {
         assert!(matches!(c.take_notices()[..], [Notice::Refused(_)]));
         // At θ = 0 it goes ahead, and the mode follows the clutch.
         c.update(&fb(0.0, clutch::RELEASED), 1003 * MS);
-        c.on_command(&cmd(2, 1003 * MS, 0.0, MODE_REQUEST_BENDING));
+        c.on_command(&cmd(2, 1003 * MS, 0.0, MODE_REQUEST_BENDING), 1003 * MS)
+            .unwrap();
         let m = c.commands(1004 * MS);
         assert_eq!(m.clutch, clutch_request::ENGAGE);
         c.update(&fb(0.0, clutch::ENGAGED), 1005 * MS);
@@ -745,7 +792,7 @@ mod tests {
     fn watchdog_and_estop_hold() {
         let mut c = ctl();
         c.update(&fb(0.8, clutch::RELEASED), 1000 * MS);
-        c.on_command(&cmd(1, 1000 * MS, 0.6, 0));
+        c.on_command(&cmd(1, 1000 * MS, 0.6, 0), 1000 * MS).unwrap();
         c.commands(1001 * MS);
         assert_eq!(c.hold_reason(), None);
         let m = c.commands(1200 * MS);
@@ -754,7 +801,7 @@ mod tests {
             (m.motors[1].position_rad - 1.2).abs() < 1e-12,
             "holds where it is"
         );
-        c.on_command(&cmd(2, 1200 * MS, 0.6, 0));
+        c.on_command(&cmd(2, 1200 * MS, 0.6, 0), 1200 * MS).unwrap();
         c.estop();
         c.commands(1201 * MS);
         assert_eq!(c.hold_reason(), Some(HoldReason::EStop));
@@ -765,7 +812,7 @@ mod tests {
             Some(HoldReason::NoCommand),
             "old commands ignored"
         );
-        c.on_command(&cmd(3, 1204 * MS, 0.6, 0));
+        c.on_command(&cmd(3, 1204 * MS, 0.6, 0), 1204 * MS).unwrap();
         c.commands(1205 * MS);
         assert_eq!(c.hold_reason(), None);
     }
@@ -803,7 +850,8 @@ mod tests {
         let s = *c.update(&bad, 1001 * MS);
         assert!(s.theta_rad.is_finite() && (s.theta_rad - 0.8).abs() < 1e-12);
         assert_ne!(s.fault_flags & fault::ENCODER, 0);
-        c.on_command(&cmd(1, 1001 * MS, 0.0, MODE_REQUEST_BENDING));
+        c.on_command(&cmd(1, 1001 * MS, 0.0, MODE_REQUEST_BENDING), 1001 * MS)
+            .unwrap();
         let m = c.commands(1002 * MS);
         assert_eq!(c.hold_reason(), Some(HoldReason::Fault));
         assert!(
@@ -819,12 +867,12 @@ mod tests {
         );
         // Good feedback again does not release the hold: only a reset does.
         c.update(&fb_at(0.3, 0.8), 1003 * MS);
-        c.on_command(&cmd(2, 1003 * MS, 0.6, 0));
+        c.on_command(&cmd(2, 1003 * MS, 0.6, 0), 1003 * MS).unwrap();
         c.commands(1004 * MS);
         assert_eq!(c.hold_reason(), Some(HoldReason::Fault));
         c.reset(1005 * MS);
         c.update(&fb_at(0.3, 0.8), 1006 * MS);
-        c.on_command(&cmd(3, 1006 * MS, 0.6, 0));
+        c.on_command(&cmd(3, 1006 * MS, 0.6, 0), 1006 * MS).unwrap();
         c.commands(1007 * MS);
         assert_eq!(c.hold_reason(), None);
     }
@@ -836,29 +884,68 @@ mod tests {
         f.motors[2].position_rad += 0.2; // 0.1 rad of joint angle apart at ratio 1.5
         let s = *c.update(&f, 1000 * MS);
         assert_ne!(s.fault_flags & fault::PAIR_MISMATCH, 0);
-        c.on_command(&cmd(1, 1000 * MS, 0.6, 0));
+        c.on_command(&cmd(1, 1000 * MS, 0.6, 0), 1000 * MS).unwrap();
         c.commands(1001 * MS);
         assert_eq!(c.hold_reason(), Some(HoldReason::Fault));
         assert!(c.feedback_fault().unwrap().contains("disagree"));
     }
 
     #[test]
-    fn a_latched_driver_fault_holds_until_a_reset_not_an_estop_clear() {
+    fn a_latched_driver_fault_holds_until_a_reset() {
         let mut c = ctl();
         c.update(&fb_at(0.2, 0.8), 1000 * MS);
         c.latch_fault(fault::DRIVER, "bus off");
-        c.estop();
-        c.clear_estop(1001 * MS);
         c.update(&fb_at(0.2, 0.8), 1002 * MS);
-        c.on_command(&cmd(1, 1002 * MS, 0.6, 0));
+        c.on_command(&cmd(1, 1002 * MS, 0.6, 0), 1002 * MS).unwrap();
         c.commands(1003 * MS);
         assert_eq!(c.hold_reason(), Some(HoldReason::Fault));
         assert_ne!(c.state().fault_flags & fault::DRIVER, 0);
         c.reset(1004 * MS);
         c.update(&fb_at(0.2, 0.8), 1005 * MS);
-        c.on_command(&cmd(2, 1005 * MS, 0.6, 0));
+        c.on_command(&cmd(2, 1005 * MS, 0.6, 0), 1005 * MS).unwrap();
         c.commands(1006 * MS);
         assert_eq!(c.hold_reason(), None);
+    }
+
+    #[test]
+    fn future_backward_and_stale_commands_are_dropped_and_the_watchdog_counts_from_receipt() {
+        let mut c = ctl();
+        c.update(&fb(0.8, clutch::RELEASED), 1000 * MS);
+        // A stamp in the future used to switch the watchdog off (age = now − stamp saturated to 0).
+        assert!(matches!(
+            c.on_command(&cmd(1, 5000 * MS, 0.6, 0), 1000 * MS),
+            Err(Dropped::Future { .. })
+        ));
+        c.commands(1001 * MS);
+        assert_eq!(c.hold_reason(), Some(HoldReason::NoCommand));
+        // Older than the watchdog age when it arrives: never followed.
+        assert!(matches!(
+            c.on_command(&cmd(2, 800 * MS, 0.6, 0), 1000 * MS),
+            Err(Dropped::Stale { .. })
+        ));
+        // Stamped 90 ms before it arrived: taken, and the 100 ms watchdog runs from receipt.
+        c.on_command(&cmd(3, 910 * MS, 0.6, 0), 1000 * MS).unwrap();
+        c.commands(1050 * MS);
+        assert_eq!(c.hold_reason(), None, "50 ms after receipt");
+        c.commands(1101 * MS);
+        assert_eq!(
+            c.hold_reason(),
+            Some(HoldReason::Watchdog),
+            "101 ms after receipt"
+        );
+        // A newer one resumes; one stamped before it is dropped, not followed.
+        c.on_command(&cmd(4, 1100 * MS, 0.7, 0), 1101 * MS).unwrap();
+        assert!(matches!(
+            c.on_command(&cmd(5, 1099 * MS, 0.1, 0), 1102 * MS),
+            Err(Dropped::Backward { .. })
+        ));
+        let m = c.commands(1103 * MS);
+        assert_eq!(c.hold_reason(), None);
+        assert!(
+            (m.motors[1].position_rad - 0.7 * 1.5).abs() < 1e-12,
+            "{:?}",
+            m.motors[1]
+        );
     }
 
     /// Any f64, the awkward ones often.
@@ -906,7 +993,7 @@ mod tests {
                     theta_torque_ff_nm: f1,
                     ..ModuleCommand::default()
                 };
-                c.on_command(&k);
+                let _ = c.on_command(&k, t);
                 t += MS;
                 let out = c.commands(t);
                 let mode = c.mode();
@@ -966,7 +1053,7 @@ mod tests {
         // Half-way into the 0.1 rad zone below φmax: half the rate limit; at φmax: none.
         for (phi, expect) in [(hi - 0.5, 1.0), (hi - 0.05, 0.5), (hi, 0.0)] {
             c.update(&fb_at(phi, 0.8), 1000 * MS);
-            c.on_command(&k);
+            c.on_command(&k, 1000 * MS).unwrap();
             let m = c.commands(1001 * MS);
             let got = m.motors[p.base].velocity_rad_s / p.phi_rate_max;
             assert!(
@@ -977,7 +1064,7 @@ mod tests {
         // Away from the limit is always allowed.
         k.phi_rate_rad_s = -p.phi_rate_max;
         c.update(&fb_at(hi, 0.8), 1000 * MS);
-        c.on_command(&k);
+        c.on_command(&k, 1000 * MS).unwrap();
         assert_eq!(
             c.commands(1001 * MS).motors[p.base].velocity_rad_s,
             -p.phi_rate_max

@@ -8,6 +8,7 @@ use pbt_ipc::{
     Server, Subscriber,
 };
 use pbt_model::{ArmSpec, Mode};
+use pbt_msgs::REQUEST_RELEASE;
 use pbt_msgs::{
     DriverReply, DriverRequest, Event, EventKind, FixedStr, ModuleCommand, ModuleState, Namespace,
     REQUEST_RESET, REQUEST_STATUS, REQUEST_SWAP,
@@ -55,6 +56,9 @@ pub struct HostOptions {
     /// Run the loop thread under SCHED_FIFO at this priority (1–99; needs root or
     /// CAP_SYS_NICE; a refusal is reported and the loop runs normally). By default, `None`.
     pub rt_priority: Option<i32>,
+    /// Start with the e-stop latched (a restart of a host whose module was e-stopped: the
+    /// latch survives the restart until a reset). By default, `false`.
+    pub start_estopped: bool,
 }
 
 impl HostOptions {
@@ -73,6 +77,7 @@ impl HostOptions {
             swap_every: None,
             swap_plugins: Vec::new(),
             record_lateness: false,
+            start_estopped: false,
             verbose: true,
             rt_priority: None,
         }
@@ -98,6 +103,8 @@ pub struct RunReport {
     pub commands: u64,
     /// Commands missing in gaps of the sequence.
     pub commands_missed: u64,
+    /// Commands not followed (another source, stale, backward, stamped in the future).
+    pub commands_dropped: u64,
     /// Process resources after start-up.
     pub start: ProcStat,
     /// Process resources at the end.
@@ -138,6 +145,12 @@ struct State {
     lateness: Vec<u64>,
     commands: u64,
     missed: u64,
+    /// The one publisher port whose commands this module follows (see [`State::admit`]).
+    source: Option<u128>,
+    /// Commands not followed: another source, stale, backward or in the future.
+    dropped: u64,
+    /// Whether the previous command was dropped (a run of drops is reported once).
+    dropping: bool,
     last_index: u64,
     verbose: bool,
     events: Vec<Event>,
@@ -326,8 +339,16 @@ impl State {
                 self.missed += missed;
                 self.ctl.note_gap();
             }
-            if usize::from(c.module) == k || c.module == 0 {
-                self.ctl.on_command(&c);
+            if usize::from(c.module) != k {
+                self.drop_command(format!("addressed to module {}", c.module));
+                continue;
+            }
+            let taken = self
+                .admit(ports, c.origin_id(), c.status())
+                .and_then(|()| self.ctl.on_command(&c, now).map_err(|d| d.to_string()));
+            match taken {
+                Ok(()) => self.dropping = false,
+                Err(why) => self.drop_command(why),
             }
         }
         while let Ok(Some(e)) = ports.events_in.next() {
@@ -339,12 +360,52 @@ impl State {
                     }
                     self.ctl.estop();
                 }
-                Some(EventKind::EStopCleared) if mine => {
-                    self.say("e-stop cleared");
-                    self.ctl.clear_estop(now);
-                }
                 _ => {}
             }
+        }
+    }
+
+    /// Whether a command from publisher port `origin` may drive this module. The first source
+    /// locks the module; another one is refused while the locked one is still registered at the
+    /// topic, and takes over once it is gone (its process ended or was cleaned away after a
+    /// crash) or after an explicit release through the driver service.
+    fn admit(&mut self, ports: &Ports, origin: u128, status: SeqStatus) -> Result<(), String> {
+        match self.source {
+            None => {
+                self.source = Some(origin);
+                self.say(&format!("following commands from source {origin:032x}"));
+            }
+            Some(s) if s == origin => {
+                if let SeqStatus::Restarted { previous } = status {
+                    return Err(format!("its sequence went back (after {previous})"));
+                }
+            }
+            Some(s) => {
+                if ports.commands.has_publisher(s) {
+                    return Err(format!(
+                        "from source {origin:032x}, but module {} follows {s:032x} \
+                         (hand over with `pbt driver release --module {}`)",
+                        self.module, self.module
+                    ));
+                }
+                self.source = Some(origin);
+                self.say(&format!(
+                    "command source {s:032x} is gone: following {origin:032x}"
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Counts a command that is not followed; the first of a run is reported.
+    fn drop_command(&mut self, why: String) {
+        self.dropped += 1;
+        self.ctl.note_dropped();
+        if !self.dropping {
+            self.dropping = true;
+            let text = format!("command dropped: {why}");
+            self.say(&text);
+            self.event(EventKind::Fault, pbt_msgs::fault::COMMAND_DROPPED, 0, &text);
         }
     }
 
@@ -490,6 +551,16 @@ impl State {
                     REQUEST_RESET => {
                         let (ok, text) = self.reset(now);
                         let _ = req.reply(&reply(self, ok, &text, 0, 0, cycle));
+                    }
+                    REQUEST_RELEASE => {
+                        let text = match self.source.take() {
+                            Some(s) => format!(
+                                "released command source {s:032x}: the next source takes over"
+                            ),
+                            None => "no command source was locked".to_string(),
+                        };
+                        self.say(&text);
+                        let _ = req.reply(&reply(self, true, &text, 0, 0, cycle));
                     }
                     REQUEST_STATUS => {
                         let text = format!("driving with {}", self.current_path.display());
@@ -688,6 +759,9 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         }),
         commands: 0,
         missed: 0,
+        source: None,
+        dropped: 0,
+        dropping: false,
         last_index: 0,
         verbose: opts.verbose,
         events: Vec::new(),
@@ -698,6 +772,10 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
             changed: false,
         }),
     };
+    if opts.start_estopped {
+        st.ctl.estop();
+        st.say("restarted with the e-stop latched: holding until `pbt estop --clear`");
+    }
     let info = *st.current.plugin().info();
     st.say(&format!(
         "{} {} driving at {} Hz ({})",
@@ -779,6 +857,7 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         lateness_ns: st.lateness,
         commands: st.commands,
         commands_missed: st.missed,
+        commands_dropped: st.dropped,
         start,
         end: ProcStat::now(),
     })

@@ -136,6 +136,17 @@ fn latched_estop_holds_until_reset() {
         (s.theta_rad - held).abs() < 0.01 && s.fault_flags & fault::ESTOP != 0,
         "{s:?}"
     );
+    // Anyone may stop the arm, but an event on the shared topic does not release it: only a
+    // reset through the driver service does.
+    h.events
+        .publish(&Event::new(EventKind::EStopCleared, "test", "not a reset"))
+        .unwrap();
+    h.stream(Duration::from_millis(300), 0, |_| (0.0, 0.2), |_, _| {});
+    let s = h.latest();
+    assert!(
+        (s.theta_rad - held).abs() < 0.01 && s.fault_flags & fault::ESTOP != 0,
+        "released by an event: {s:?}"
+    );
     request_reset(&h.ns, 1, WAIT).expect("reset");
     h.stream(Duration::from_millis(1500), 0, |_| (0.0, 0.2), |_, _| {});
     h.wait_for("motion after the reset", |s| {
@@ -242,6 +253,93 @@ fn watch_swaps_when_the_plugin_file_changes() {
     }
     let _ = h.latest();
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A second command publisher for module 1 (another tool on the same arm).
+fn second_source(h: &Host) -> (pbt_ipc::Node, pbt_ipc::Publisher<pbt_msgs::ModuleCommand>) {
+    let node = pbt_ipc::Node::with_options(
+        &h.ns,
+        "second-source",
+        pbt_ipc::NodeOptions {
+            handle_signals: false,
+            cleanup_dead_nodes: false,
+        },
+    )
+    .unwrap();
+    let p = node.publisher(&h.ns.module_command(1).unwrap()).unwrap();
+    (node, p)
+}
+
+fn position(theta: f64) -> pbt_msgs::ModuleCommand {
+    pbt_msgs::ModuleCommand {
+        module: 1,
+        control: pbt_msgs::Control::Position as u8,
+        theta_rad: theta,
+        ..pbt_msgs::ModuleCommand::default()
+    }
+}
+
+#[test]
+fn one_command_source_at_a_time_until_it_is_gone_or_released() {
+    let mut h = Host::start("source_lock", &[]);
+    // Source A (the rig's publisher) drives to 0.6; B sends 0.2 in between and is refused.
+    h.stream(Duration::from_millis(200), 0, |_| (0.0, 0.6), |_, _| {});
+    let (node_b, b) = second_source(&h);
+    let mut dropped_seen = false;
+    for _ in 0..3 {
+        h.stream(
+            Duration::from_millis(200),
+            0,
+            |_| {
+                let _ = b.publish(&position(0.2));
+                (0.0, 0.6)
+            },
+            |s, _| dropped_seen |= s.fault_flags & fault::COMMAND_DROPPED != 0,
+        );
+    }
+    let s = h.latest();
+    assert!((s.theta_rad - 0.6).abs() < 0.01, "B moved the arm: {s:?}");
+    assert!(dropped_seen, "no state showed the dropped commands");
+    assert!(
+        h.log().contains("command dropped: from source"),
+        "{}",
+        h.log()
+    );
+    // An explicit hand-over: after the release, B (now alone) takes over.
+    pbt_ipc::driver::request_release(&h.ns, 1, WAIT).expect("release");
+    for _ in 0..1500 {
+        b.publish(&position(0.2)).unwrap();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    h.wait_for("B driving after the release", |s| {
+        (s.theta_rad - 0.2).abs() < 0.01
+    });
+    // B's process goes away: A takes over without a release.
+    drop(b);
+    drop(node_b);
+    h.stream(Duration::from_millis(1500), 0, |_| (0.0, 0.5), |_, _| {});
+    h.wait_for("A driving once B is gone", |s| {
+        (s.theta_rad - 0.5).abs() < 0.01
+    });
+    assert!(h.log().contains("is gone: following"), "{}", h.log());
+}
+
+#[test]
+fn a_host_started_estopped_holds_until_reset() {
+    let mut h = Host::start("start_estopped", &["--start-estopped"]);
+    let s = h.latest();
+    assert_ne!(s.fault_flags & fault::ESTOP, 0, "{s:?}");
+    h.stream(Duration::from_millis(300), 0, |_| (0.0, 0.3), |_, _| {});
+    let s = h.latest();
+    assert!(
+        (s.theta_rad - 0.6).abs() < 0.01,
+        "moved while latched: {s:?}"
+    );
+    request_reset(&h.ns, 1, WAIT).expect("reset");
+    h.stream(Duration::from_millis(1500), 0, |_| (0.0, 0.3), |_, _| {});
+    h.wait_for("motion after the reset", |s| {
+        (s.theta_rad - 0.3).abs() < 0.01
+    });
 }
 
 #[test]

@@ -47,6 +47,9 @@ struct RunArgs {
     /// Run the loop under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE).
     #[arg(long)]
     rt_priority: Option<i32>,
+    /// Start with the e-stop latched (the launcher restarts an e-stopped module's host so).
+    #[arg(long)]
+    start_estopped: bool,
     /// Stop after this many seconds.
     #[arg(long)]
     duration_s: Option<f64>,
@@ -136,6 +139,7 @@ fn host(a: RunArgs) -> Result<()> {
     opts.plugin = a.plugin;
     opts.watch = a.watch;
     opts.rt_priority = a.rt_priority;
+    opts.start_estopped = a.start_estopped;
     opts.controller.watchdog = Duration::from_millis(a.watchdog_ms);
     opts.max_cycles = a.duration_s.map(|s| (s * a.rate_hz).ceil() as u64);
     pbt_driver_host::run(opts)?;
