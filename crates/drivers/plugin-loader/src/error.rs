@@ -85,6 +85,72 @@ pub enum LoadError {
         /// The file.
         path: PathBuf,
     },
+    /// The file is not directly inside any of the policy's allowed directories.
+    #[error("plugin {} is outside the allowed plugin directories ({}): move it into one, or add its directory to the arm config's allow_dirs or to PBT_PLUGIN_DIR", path.display(), list(allowed))]
+    OutsideAllowedDirs {
+        /// The file (canonical directory part).
+        path: PathBuf,
+        /// The policy's directories, as given.
+        allowed: Vec<PathBuf>,
+    },
+    /// The path names a symbolic link; only the library file itself is loaded.
+    #[error("plugin {} is a symbolic link: give the path of the library file itself", path.display())]
+    Symlink {
+        /// The link.
+        path: PathBuf,
+    },
+    /// The path names a directory, device, FIFO or socket.
+    #[error("plugin {} is not a regular file", path.display())]
+    NotRegularFile {
+        /// The path.
+        path: PathBuf,
+    },
+    /// The file or its directory belongs to another user, who could replace the code.
+    #[error("plugin {}: {} is owned by uid {owner}, not by you (uid {euid}) or root", path.display(), entry.display())]
+    NotOwned {
+        /// The plugin file.
+        path: PathBuf,
+        /// What failed the check: the file or its directory.
+        entry: PathBuf,
+        /// Its owner.
+        owner: u32,
+        /// The effective uid of this process.
+        euid: u32,
+    },
+    /// The file or its directory is writable by its group or by others, who could replace
+    /// the code.
+    #[error("plugin {}: {} is writable by its group or by others (mode {mode:04o}): `chmod go-w` it", path.display(), entry.display())]
+    Writable {
+        /// The plugin file.
+        path: PathBuf,
+        /// What failed the check: the file or its directory.
+        entry: PathBuf,
+        /// Its permission bits.
+        mode: u32,
+    },
+    /// The private copy directory just made is not owned by this process's user with mode
+    /// 0700 (a umask without user bits, or tampering).
+    #[error("private plugin directory {} has owner uid {owner} and mode {mode:04o}, expected uid {euid} and 0700", path.display())]
+    PrivateDir {
+        /// The directory.
+        path: PathBuf,
+        /// Its owner.
+        owner: u32,
+        /// Its permission bits.
+        mode: u32,
+        /// The effective uid of this process.
+        euid: u32,
+    },
+}
+
+fn list(dirs: &[PathBuf]) -> String {
+    if dirs.is_empty() {
+        return "none".to_string();
+    }
+    dirs.iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// A plugin call that returned an error status (a panic inside the plugin included).

@@ -1,8 +1,10 @@
 //! Loads driver plugins, checks them, runs their lifecycle safely and swaps them at run time.
 //!
-//! - [`Plugin::load`]: a private copy of the library (one per distinct build of the file:
-//!   dlopen deduplicates by path), the ABI version, both symbols and the layout of every shared
-//!   struct checked; clear [`LoadError`]s otherwise.
+//! - [`Plugin::load_with`]: the file checked against a [`PluginPolicy`] (allowed directories,
+//!   no symbolic link, owned by you or root, writable by nobody else), a private copy of it
+//!   (one per distinct build of the file: dlopen deduplicates by path) in a 0700 directory of
+//!   this process, the ABI version, both symbols and the layout of every shared struct
+//!   checked; clear [`LoadError`]s otherwise. [`Plugin::load`] uses the default policy.
 //! - [`DriverInstance`]: one driver instance with safe lifecycle calls; errors are
 //!   [`CallError`]s with the plugin's message (a panic inside the plugin included).
 //! - [`Preparer`]: the one worker thread that prepares new instances (load + configure) and
@@ -26,8 +28,9 @@
 //! destructors it registered are pending (rust-lang/rust#59629), and unmapping a library whose
 //! thread still runs crashes the process. The host therefore:
 //! 1. maps **one private copy per distinct build** (path, inode, size, mtime) and deletes the
-//!    copy's name right after dlopen — nothing is left on disk, even after `kill -9`; loading the
-//!    same build again while it is mapped reuses the mapping;
+//!    copy's name right after dlopen — no copy is left on disk, even after `kill -9` (which
+//!    leaves only the empty private directory, removed at a normal exit); loading the same
+//!    build again while it is mapped reuses the mapping;
 //! 2. keeps a library open while any instance of it lives, and destroys instances and closes
 //!    libraries only on the [`Preparer`] thread, after `cleanup` returned (plugins join their
 //!    threads by then: the conformance suite checks the thread count);
@@ -43,14 +46,18 @@ pub mod conformance;
 mod error;
 mod instance;
 mod load;
+mod policy;
 mod preparer;
+mod private;
 mod procstat;
 mod resolve;
 
 pub use error::{CallError, LoadError, PrepareError, ResolveError};
 pub use instance::{switch, DriverInstance, SwitchRefused, MAX_ERROR_TEXT};
 pub use load::{loader_stats, LoaderStats, Plugin};
-pub use preparer::{prepare_now, PendingPrepare, Prepared, Preparer};
+pub use policy::PluginPolicy;
+pub use preparer::{prepare_now, prepare_now_with, PendingPrepare, Prepared, Preparer};
+pub use private::private_copy_dir;
 pub use procstat::ProcStat;
 pub use resolve::{
     built_plugin, is_path, library_file_name, package_name, resolve_plugin, search_dirs,

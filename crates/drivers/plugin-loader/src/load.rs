@@ -12,6 +12,8 @@ use pbt_plugin_sdk::abi::{SYMBOL_ABI_VERSION, SYMBOL_VTABLE};
 use pbt_plugin_sdk::{AbiLayout, PluginInfo, VTable, ABI_VERSION};
 
 use crate::error::LoadError;
+use crate::policy::{CheckedFile, PluginPolicy};
+use crate::private::copy_to_private_dir;
 
 /// Identity of one build of a plugin file: path, inode, size, modification time. A rebuilt
 /// or replaced file has a new identity and gets a fresh copy (dlopen deduplicates by path, so
@@ -26,23 +28,17 @@ struct BuildKey {
 }
 
 impl BuildKey {
-    fn of(path: &Path) -> Result<Self, LoadError> {
+    /// The identity of the file the policy opened, from its fstat.
+    fn of(file: &CheckedFile) -> Self {
         use std::os::unix::fs::MetadataExt;
-        let canonical = path.canonicalize().map_err(|e| LoadError::NotFound {
-            path: path.to_path_buf(),
-            cause: e,
-        })?;
-        let md = std::fs::metadata(&canonical).map_err(|e| LoadError::NotFound {
-            path: path.to_path_buf(),
-            cause: e,
-        })?;
-        Ok(Self {
-            path: canonical,
+        let md = &file.metadata;
+        Self {
+            path: file.path.clone(),
             dev: md.dev(),
             ino: md.ino(),
             size: md.size(),
             mtime_ns: i128::from(md.mtime()) * 1_000_000_000 + i128::from(md.mtime_nsec()),
-        })
+        }
     }
 }
 
@@ -156,19 +152,6 @@ pub fn loader_stats() -> LoaderStats {
     }
 }
 
-/// Where private copies go: `$TMPDIR/pbt-plugins-<uid>/`. Every copy is deleted right after
-/// it is mapped, so nothing stays there, even after a crash.
-fn copy_dir() -> Result<PathBuf, LoadError> {
-    // SAFETY: getuid has no preconditions.
-    let uid = unsafe { libc::getuid() };
-    let dir = std::env::temp_dir().join(format!("pbt-plugins-{uid}"));
-    std::fs::create_dir_all(&dir).map_err(|e| LoadError::Copy {
-        path: dir.clone(),
-        cause: e,
-    })?;
-    Ok(dir)
-}
-
 /// A loaded, checked plugin library; cheap to clone. Instances keep it loaded.
 #[derive(Clone)]
 pub struct Plugin {
@@ -188,13 +171,20 @@ impl std::fmt::Debug for Plugin {
 }
 
 impl Plugin {
-    /// Loads the plugin at `path`: a private copy (one per distinct build of the file), the
-    /// ABI version, both symbols and the layout of every shared struct are checked. Safe to
-    /// call from any thread; it takes a few hundred microseconds, the first copy of a file
-    /// milliseconds, so do it off the control loop.
+    /// Loads the plugin at `path` under the [default policy](PluginPolicy::default): the
+    /// build's own plugin directories only. See [`Plugin::load_with`].
     pub fn load(path: &Path) -> Result<Self, LoadError> {
+        Self::load_with(path, &PluginPolicy::default())
+    }
+
+    /// Loads the plugin at `path` if `policy` accepts the file: a private copy (one per
+    /// distinct build of the file), the ABI version, both symbols and the layout of every
+    /// shared struct are checked. Safe to call from any thread; it takes a few hundred
+    /// microseconds, the first copy of a file milliseconds, so do it off the control loop.
+    pub fn load_with(path: &Path, policy: &PluginPolicy) -> Result<Self, LoadError> {
         let t0 = Instant::now();
-        let key = BuildKey::of(path)?;
+        let file = policy.open(path)?;
+        let key = BuildKey::of(&file);
         let mut reg = registry().lock().map_err(|_| LoadError::RegistryPoisoned {
             path: path.to_path_buf(),
         })?;
@@ -211,7 +201,7 @@ impl Plugin {
             });
         }
         reg.live.retain(|_, w| w.strong_count() > 0);
-        let lib = Arc::new(open_copy(path, key.clone())?);
+        let lib = Arc::new(open_copy(&file, key.clone())?);
         reg.live.insert(key, Arc::downgrade(&lib));
         registry_stats().copies.fetch_add(1, Ordering::Relaxed);
         Ok(Self {
@@ -242,20 +232,14 @@ impl Plugin {
     }
 }
 
-static COUNTER: AtomicU64 = AtomicU64::new(0);
-
-fn open_copy(path: &Path, key: BuildKey) -> Result<Library, LoadError> {
+/// Copies `file` into the private directory, maps the copy and deletes its name.
+fn open_copy(file: &CheckedFile, key: BuildKey) -> Result<Library, LoadError> {
+    let path = file.path.as_path();
     let stem = path
         .file_stem()
         .and_then(|s| s.to_str())
-        .unwrap_or("plugin")
-        .to_string();
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let copy = copy_dir()?.join(format!("{stem}.{}.{n}.so", std::process::id()));
-    std::fs::copy(path, &copy).map_err(|e| LoadError::Copy {
-        path: copy.clone(),
-        cause: e,
-    })?;
+        .unwrap_or("plugin");
+    let copy = copy_to_private_dir(&file.file, stem)?;
     // SAFETY: loading runs the library's initializers; a pbt plugin has none beyond what Rust
     // std sets up. RTLD_LOCAL keeps its symbols out of the global namespace.
     let opened = unsafe {

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use crate::error::PrepareError;
 use crate::instance::DriverInstance;
 use crate::load::Plugin;
+use crate::policy::PluginPolicy;
 
 /// A configured (Inactive) instance, ready for [`crate::switch`].
 #[derive(Debug)]
@@ -72,9 +73,20 @@ impl Default for Preparer {
     }
 }
 
-/// Loads, creates and configures an instance of the plugin at `path` on the calling thread.
+/// Loads, creates and configures an instance of the plugin at `path` on the calling thread,
+/// under the [default policy](PluginPolicy::default).
 pub fn prepare_now(path: &Path, config: &str) -> Result<Prepared, PrepareError> {
-    let plugin = Plugin::load(path)?;
+    prepare_now_with(path, config, &PluginPolicy::default())
+}
+
+/// Loads (if `policy` accepts the file), creates and configures an instance of the plugin
+/// at `path` on the calling thread.
+pub fn prepare_now_with(
+    path: &Path,
+    config: &str,
+    policy: &PluginPolicy,
+) -> Result<Prepared, PrepareError> {
+    let plugin = Plugin::load_with(path, policy)?;
     let mut instance = DriverInstance::new(&plugin)?;
     let t0 = Instant::now();
     instance
@@ -89,8 +101,14 @@ pub fn prepare_now(path: &Path, config: &str) -> Result<Prepared, PrepareError> 
 }
 
 impl Preparer {
-    /// Starts the worker thread (`pbt-plugin-loader`).
+    /// Starts the worker thread (`pbt-plugin-loader`); it loads under the
+    /// [default policy](PluginPolicy::default), taken now.
     pub fn new() -> Self {
+        Self::with_policy(PluginPolicy::default())
+    }
+
+    /// Starts the worker thread (`pbt-plugin-loader`); it loads only plugins `policy` accepts.
+    pub fn with_policy(policy: PluginPolicy) -> Self {
         let (tx, rx) = mpsc::channel::<Job>();
         let thread = std::thread::Builder::new()
             .name("pbt-plugin-loader".to_string())
@@ -102,7 +120,7 @@ impl Preparer {
                             config,
                             reply,
                         } => {
-                            let r = prepare_now(&path, &config);
+                            let r = prepare_now_with(&path, &config, &policy);
                             // A refused instance is dropped here, on this thread.
                             let _ = reply.send(r);
                         }

@@ -2,7 +2,7 @@
 
 mod support;
 
-use pbt_plugin_loader::{switch, LoadError, Plugin, PrepareError, Preparer};
+use pbt_plugin_loader::{switch, LoadError, Plugin, PluginPolicy, PrepareError, Preparer};
 use pbt_plugin_sdk::{Feedback, Lifecycle, Status};
 use support::*;
 
@@ -39,7 +39,9 @@ fn a_file_that_is_no_library_is_refused() {
     std::fs::create_dir_all(&dir).unwrap();
     let f = dir.join("libnot_a_plugin.so");
     std::fs::write(&f, b"not an ELF file").unwrap();
-    let e = Plugin::load(&f).unwrap_err();
+    let mut policy = PluginPolicy::default();
+    policy.allow_dir(&dir);
+    let e = Plugin::load_with(&f, &policy).unwrap_err();
     assert!(matches!(e, LoadError::Open { .. }), "{e}");
     let e = Plugin::load(&dir.join("missing.so")).unwrap_err();
     assert!(matches!(e, LoadError::NotFound { .. }), "{e}");
