@@ -87,6 +87,8 @@ struct RawArm {
     motor_specs: BTreeMap<String, MotorSpec>,
     #[serde(default)]
     launch: toml::Table,
+    #[serde(default)]
+    plugin_dirs: Vec<PathBuf>,
 }
 
 #[derive(Deserialize)]
@@ -134,6 +136,7 @@ struct RawDriver {
     plugin: Option<String>,
     #[serde(default)]
     config: toml::Table,
+    swaps: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -264,6 +267,8 @@ impl Builder<'_> {
         }
         let default_driver = raw.driver.clone();
         let mut spec = ArmSpec::from_units(raw.name.as_deref().unwrap_or("arm"), Vec::new());
+        let base = self.path.parent().unwrap_or(Path::new("."));
+        spec.plugin_dirs = raw.plugin_dirs.iter().map(|d| base.join(d)).collect();
         for (name, mut m) in raw.motor_specs {
             m.name.clone_from(&name);
             for (field, v) in [
@@ -561,6 +566,7 @@ impl Builder<'_> {
             u.driver = DriverSpec {
                 plugin: d.plugin.clone().unwrap_or_else(|| "sim".to_string()),
                 config: d.config.clone(),
+                swaps: d.swaps,
             };
             if u.driver.plugin.is_empty() {
                 return Err(err(
@@ -814,5 +820,28 @@ units = [
         assert_eq!(arm.phi_index(0), 6);
         let e = err("units = [{ size = \"small\" }]\n[host]\nkind = \"kuka\"\n");
         assert!(e.contains("host.kind"), "{e}");
+    }
+
+    #[test]
+    fn swaps_default_off_for_hardware_drivers_and_plugin_dirs_follow_the_file() {
+        let arm = parse(
+            "plugin_dirs = [\"plugins\", \"/opt/pbt\"]\nunits = [{ size = \"large\", driver = { plugin = \"myactuator-can\" } }, { size = \"small\", driver = { plugin = \"myactuator-can\", swaps = true } }, { size = \"small\" }]\n",
+            "/etc/arms/a.toml",
+        )
+        .unwrap();
+        let d = |i: usize| &arm.units[i].driver;
+        assert!(!d(0).swaps_allowed("myactuator-can"));
+        assert!(d(1).swaps_allowed("myactuator-can"), "explicitly on");
+        assert!(d(2).swaps_allowed("sim"));
+        assert_eq!(
+            arm.plugin_dirs,
+            [
+                std::path::PathBuf::from("/etc/arms/plugins"),
+                std::path::PathBuf::from("/opt/pbt")
+            ]
+        );
+        let e =
+            err("units = [{ size = \"large\", driver = { plugin = \"sim\", swaps = \"yes\" } }]");
+        assert!(e.contains("swaps") || e.contains("bool"), "{e}");
     }
 }

@@ -108,6 +108,10 @@ impl UnitSpec {
     }
 }
 
+/// The plugins of this project that drive real motors: hot swaps and `--watch` are off for
+/// them unless the config's `driver.swaps = true` says otherwise.
+pub const HARDWARE_PLUGINS: &[&str] = &["myactuator-can"];
+
 /// A driver plugin name and its own configuration table, passed through untouched.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DriverSpec {
@@ -115,6 +119,9 @@ pub struct DriverSpec {
     pub plugin: String,
     /// The plugin's own table.
     pub config: toml::Table,
+    /// `driver.swaps`: whether the running driver may be swapped (by request or `--watch`);
+    /// `None` = on, except for [`HARDWARE_PLUGINS`].
+    pub swaps: Option<bool>,
 }
 
 impl Default for DriverSpec {
@@ -122,11 +129,17 @@ impl Default for DriverSpec {
         DriverSpec {
             plugin: "sim".to_string(),
             config: toml::Table::new(),
+            swaps: None,
         }
     }
 }
 
 impl DriverSpec {
+    /// Whether a driver that reports the plugin name `loaded` may be swapped.
+    pub fn swaps_allowed(&self, loaded: &str) -> bool {
+        self.swaps.unwrap_or(!HARDWARE_PLUGINS.contains(&loaded))
+    }
+
     /// The config table as TOML text, as plugins receive it.
     pub fn config_text(&self) -> String {
         toml::to_string(&self.config).unwrap_or_default()
@@ -214,6 +227,9 @@ pub struct ArmSpec {
     pub motor_specs: BTreeMap<String, MotorSpec>,
     /// The `[launch]` table, read by the launcher.
     pub launch: toml::Table,
+    /// `plugin_dirs`: directories plugins may be loaded from besides the build's own (relative
+    /// ones are resolved against the config file's directory).
+    pub plugin_dirs: Vec<PathBuf>,
     /// File it was read from.
     pub source: Option<PathBuf>,
 }
@@ -241,6 +257,7 @@ impl ArmSpec {
             modes,
             motor_specs,
             launch: toml::Table::new(),
+            plugin_dirs: Vec::new(),
             source: None,
         }
     }

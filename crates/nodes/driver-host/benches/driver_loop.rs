@@ -89,8 +89,9 @@ fn main() {
     let duration = arg("--duration-s", 20.0);
     let n_swaps = arg("--swaps", 1000.0) as u64;
     let sim = pbt_plugin_loader::built_plugin("sim").unwrap_or_else(|e| panic!("{e}"));
-    // A second build of the sim (another file), so each swap maps a library again.
-    let copy = std::env::temp_dir().join(format!("libpbt_plugin_sim_b.{}.so", std::process::id()));
+    // A second build of the sim (another file), so each swap maps a library again; beside the
+    // first, in a directory plugins may be loaded from.
+    let copy = sim.with_file_name(format!("libpbt_plugin_sim_b.{}.so", std::process::id()));
     std::fs::copy(&sim, &copy).expect("copy the sim plugin");
     let libs = vec![sim, copy.clone()];
     println!(

@@ -43,6 +43,14 @@ pub enum HostError {
         /// Why.
         source: pbt_plugin_loader::PrepareError,
     },
+    /// `--watch` asked for a module whose swaps are off.
+    #[error("module {module}: --watch refused: {why}")]
+    WatchRefused {
+        /// Module number.
+        module: usize,
+        /// Why swaps are off.
+        why: String,
+    },
     /// The plugin refused to activate.
     #[error("module {module}: the plugin refused to activate")]
     Activate {

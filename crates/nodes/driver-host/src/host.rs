@@ -14,7 +14,8 @@ use pbt_msgs::{
     REQUEST_RESET, REQUEST_STATUS, REQUEST_SWAP,
 };
 use pbt_plugin_loader::{
-    prepare_now, resolve_plugin, switch, DriverInstance, PendingPrepare, Preparer, ProcStat,
+    prepare_now_with, resolve_plugin, switch, DriverInstance, PendingPrepare, PluginPolicy,
+    Preparer, ProcStat,
 };
 use pbt_plugin_sdk::{Commands, CycleTime, Feedback, HandOver, Lifecycle};
 
@@ -145,6 +146,8 @@ struct State {
     lateness: Vec<u64>,
     commands: u64,
     missed: u64,
+    /// Why swaps are off for this module (`driver.swaps`), or `None` when they are allowed.
+    swaps_refused: Option<String>,
     /// The one publisher port whose commands this module follows (see [`State::admit`]).
     source: Option<u128>,
     /// Commands not followed: another source, stale, backward or in the future.
@@ -186,6 +189,9 @@ impl State {
     }
 
     fn start_swap(&mut self, path: PathBuf, requested: bool) -> Result<(), String> {
+        if let Some(why) = &self.swaps_refused {
+            return Err(why.clone());
+        }
         if self.swap.is_some() || self.probation.is_some() {
             return Err("a swap is already under way".to_string());
         }
@@ -714,12 +720,32 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
     let plugin = opts.plugin.clone().unwrap_or_else(|| params.plugin.clone());
     let path = resolve_plugin(&plugin)?;
     let config_text = params.config_text();
-    let prepared = prepare_now(&path, &config_text).map_err(|source| HostError::Plugin {
-        module: k,
-        path: path.clone(),
-        source,
-    })?;
+    let mut policy = PluginPolicy::default();
+    policy.allow_dirs(opts.arm.plugin_dirs.iter().cloned());
+    let prepared =
+        prepare_now_with(&path, &config_text, &policy).map_err(|source| HostError::Plugin {
+            module: k,
+            path: path.clone(),
+            source,
+        })?;
     let mut current = prepared.instance;
+    let loaded = current.plugin().info().name().to_string();
+    let swaps = pbt_model::DriverSpec {
+        swaps: params.swaps,
+        ..pbt_model::DriverSpec::default()
+    };
+    let swaps_refused = (!swaps.swaps_allowed(&loaded)).then(|| {
+        format!(
+            "swaps are off for module {k}: {loaded} drives real motors \
+             (set driver.swaps = true in the arm config to allow them)"
+        )
+    });
+    if let (true, Some(why)) = (opts.watch, &swaps_refused) {
+        return Err(HostError::WatchRefused {
+            module: k,
+            why: why.clone(),
+        });
+    }
     let ns = opts.namespace.clone();
     let node = Node::new(&ns, &format!("driver-{k}"))?;
     // A host restarted inside a running arm resumes where its module was: the kinematics
@@ -741,7 +767,7 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         ctl: Controller::new(params, opts.controller),
         current,
         current_path: path.clone(),
-        preparer: Preparer::new(),
+        preparer: Preparer::with_policy(policy),
         config_text,
         fb: Feedback::default(),
         last_commands: Commands::default(),
@@ -759,6 +785,7 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         }),
         commands: 0,
         missed: 0,
+        swaps_refused,
         source: None,
         dropped: 0,
         dropping: false,

@@ -47,6 +47,8 @@ pub struct ModuleParams {
     pub plugin: String,
     /// The plugin's own config table as TOML text.
     pub plugin_config: String,
+    /// Whether the driver may be swapped (`driver.swaps`; see [`pbt_model::DriverSpec`]).
+    pub swaps: Option<bool>,
 }
 
 impl ModuleParams {
@@ -142,6 +144,7 @@ impl ModuleParams {
             description,
             plugin: u.driver.plugin.clone(),
             plugin_config: u.driver.config_text(),
+            swaps: u.driver.swaps,
         })
     }
 

@@ -236,7 +236,9 @@ fn watch_swaps_when_the_plugin_file_changes() {
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("libpbt_plugin_dev.so");
     std::fs::copy(lib("template"), &file).unwrap();
-    let mut h = Host::start_with("watch", &file, &["--watch"]);
+    // Plugins load from the build's own directories and those the arm config allows.
+    let allow = format!("plugin_dirs = [{:?}]", dir.display().to_string());
+    let mut h = Host::start_arm("watch", &file, &["--watch"], &allow);
     assert_eq!(status(&h).plugin.as_str(), "template");
     // A "rebuild": new content at the same path (a new file, as cargo writes it).
     let tmp = dir.join("next.so");
@@ -252,6 +254,69 @@ fn watch_swaps_when_the_plugin_file_changes() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let _ = h.latest();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn plugins_outside_the_allowed_directories_are_refused_while_the_arm_runs() {
+    let dir = std::env::temp_dir().join(format!("pbt-driver-elsewhere-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let stray = dir.join("libpbt_plugin_template.so");
+    std::fs::copy(lib("template"), &stray).unwrap();
+    let mut h = Host::start("allow_list", &[]);
+    h.stream(Duration::from_millis(200), 0, |_| (0.0, 0.5), |_, _| {});
+    let e = request_swap(&h.ns, 1, &stray, WAIT).unwrap_err();
+    match e {
+        RequestError::Refused { message, .. } => {
+            assert!(message.contains("allowed"), "{message}")
+        }
+        other => panic!("{other}"),
+    }
+    assert_eq!(
+        status(&h).plugin.as_str(),
+        "sim",
+        "the running plugin keeps the arm"
+    );
+    h.stream(Duration::from_millis(1000), 0, |_| (0.0, 0.7), |_, _| {});
+    h.wait_for("still following", |s| (s.theta_rad - 0.7).abs() < 0.01);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn swaps_and_watch_are_refused_where_the_config_turns_them_off() {
+    let arm = "[driver]\nplugin = \"sim\"\nswaps = false\n";
+    let mut h = Host::start_arm("no_swaps", &lib("sim"), &[], arm);
+    let e = request_swap(&h.ns, 1, &lib("template"), WAIT).unwrap_err();
+    match e {
+        RequestError::Refused { message, .. } => {
+            assert!(message.contains("swaps are off"), "{message}")
+        }
+        other => panic!("{other}"),
+    }
+    assert_eq!(status(&h).plugin.as_str(), "sim");
+    let _ = h.latest();
+    drop(h);
+    // `--watch` on such a module: the host refuses to start, saying why.
+    let dir = std::env::temp_dir().join(format!("pbt-driver-nowatch-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("arm.toml");
+    std::fs::write(&config, format!("units = [{{ size = \"large\" }}]\n{arm}")).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_pbt-driver-host"))
+        .args([
+            "--config",
+            config.to_str().unwrap(),
+            "--module",
+            "1",
+            "--watch",
+        ])
+        .args(["--namespace", &format!("t{}-nowatch", std::process::id())])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("--watch refused"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

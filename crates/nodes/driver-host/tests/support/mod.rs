@@ -46,12 +46,22 @@ impl Host {
 
     /// [`Host::start`] with another plugin library.
     pub fn start_with(test: &str, plugin: &std::path::Path, extra: &[&str]) -> Self {
+        Self::start_arm(test, plugin, extra, "")
+    }
+
+    /// [`Host::start_with`] with more lines appended to the arm config.
+    pub fn start_arm(
+        test: &str,
+        plugin: &std::path::Path,
+        extra: &[&str],
+        arm_extra: &str,
+    ) -> Self {
         let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
         let dir =
             std::env::temp_dir().join(format!("pbt-driver-test-{}-{test}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let config = dir.join("arm.toml");
-        std::fs::write(&config, ARM).unwrap();
+        std::fs::write(&config, format!("{ARM}\n{arm_extra}")).unwrap();
         let log = dir.join("host.log");
         let arm = format!("t{}-{}", std::process::id(), test.replace('_', "-"));
         let ns = Namespace::new(&arm).unwrap();
