@@ -38,6 +38,7 @@
 //! let go = ModuleCommand::joints(&cfg, &[(DriveKind::Linear, Setpoint::Position {
 //!     position_rad: 0.5,
 //!     max_velocity_rad_s: 0.0,
+//!     max_torque_nm: 0.0,
 //! })]);
 //! for _ in 0..500 {
 //!     driver.cycle(&go)?;

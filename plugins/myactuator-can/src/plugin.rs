@@ -7,7 +7,9 @@
 //! `sim:/path/to/socket` (a simulated bus served by another process, `pbt-can sim-bus`).
 //!
 //! Motor order, units and modes are the SDK's: base, linear…, bending…; output-shaft angles;
-//! `POSITION` → 0xA4 (its velocity and torque feed-forward are not sent: the command has none),
+//! `POSITION` → 0xA4 (its velocity and torque feed-forward are not sent: the command has none;
+//! its `max_torque_nm` is enforced by the driver from the measured torque, see
+//! [`FaultReason::TorqueLimit`]),
 //! `VELOCITY` → 0xA2, `TORQUE` → 0xA1 (limited by `max_torque_nm` when given), `OFF` → 0x80.
 //! A module fault is an error status (`TIMEOUT` for a silent motor, `HARDWARE` otherwise) with
 //! the reason as the message; the feedback's fault bits and text say the same.
@@ -91,6 +93,7 @@ pub fn module_fault_bits(reason: &FaultReason) -> u32 {
         FaultReason::NoReply { .. } => fault::COMM_TIMEOUT,
         FaultReason::MotorError { flags, .. } => motor_fault_bits(*flags),
         FaultReason::OverTemperature { .. } => fault::OVER_TEMPERATURE,
+        FaultReason::TorqueLimit { .. } => fault::OVER_CURRENT,
         FaultReason::PairDisagreement { .. } => fault::PAIR_MISMATCH,
         FaultReason::ClutchNoReply { .. } | FaultReason::ClutchGpio { .. } => fault::CLUTCH,
         _ => fault::DRIVER,
@@ -152,6 +155,7 @@ fn command(n: usize, c: &Commands) -> Result<ModuleCommand, DriverError> {
             motor_mode::POSITION => Setpoint::Position {
                 position_rad: finite("position_rad", m.position_rad)?,
                 max_velocity_rad_s: finite("max_velocity_rad_s", m.max_velocity_rad_s)?,
+                max_torque_nm: finite("max_torque_nm", m.max_torque_nm)?,
             },
             motor_mode::VELOCITY => Setpoint::Velocity {
                 velocity_rad_s: finite("velocity_rad_s", m.velocity_rad_s)?,

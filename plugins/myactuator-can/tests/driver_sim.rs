@@ -216,6 +216,7 @@ fn a_cycle_sends_every_request_before_any_reply_and_pairs_back_to_back() {
             Setpoint::Position {
                 position_rad: 0.2,
                 max_velocity_rad_s: 0.0,
+                max_torque_nm: 0.0,
             },
         )],
     );
@@ -270,6 +271,7 @@ fn position_control_of_a_two_unit_arm() {
     let pos = |q: f64| Setpoint::Position {
         position_rad: q,
         max_velocity_rad_s: 0.0,
+        max_torque_nm: 0.0,
     };
     let mut c1 = ModuleCommand::joints(
         u1.config(),
@@ -466,6 +468,63 @@ fn a_motor_raising_over_temperature_faults_the_module_with_the_flag_by_name() {
 }
 
 #[test]
+fn a_position_command_over_its_torque_limit_faults_and_holds() {
+    let go = |d: &ModuleDriver<SimTransport>, limit: f64| {
+        ModuleCommand::joints(
+            d.config(),
+            &[(
+                DriveKind::Base,
+                Setpoint::Position {
+                    position_rad: 0.5,
+                    max_velocity_rad_s: 0.0,
+                    max_torque_nm: limit,
+                },
+            )],
+        )
+    };
+    // Free to move, the motor stays under a 20 N·m limit and gets there.
+    let (bus, mut d) = active(LARGE);
+    let c = go(&d, 20.0);
+    run(&bus, &mut d, &c, 300).unwrap();
+    assert!((drive(&d, DriveKind::Base) - 0.5).abs() < 0.01);
+    // Blocked, it pushes with all it has: without a limit nothing stops it…
+    let (bus, mut d) = active(LARGE);
+    bus.motor(1, |m| m.set_jammed(true));
+    let c = go(&d, 0.0);
+    run(&bus, &mut d, &c, 100).unwrap();
+    let pushing = d.state().motors[0].torque_nm.abs();
+    assert!(pushing > 3.3, "the jammed motor pushes with {pushing} N·m");
+    // …with a 3 N·m limit (0xA4 cannot carry it) the driver faults and holds it.
+    let (bus, mut d) = active(LARGE);
+    bus.motor(1, |m| m.set_jammed(true));
+    let c = go(&d, 3.0);
+    let e = run(&bus, &mut d, &c, 100).unwrap_err();
+    let DriverError::Fault(f) = &e else {
+        panic!("{e}")
+    };
+    let FaultReason::TorqueLimit {
+        motor,
+        torque_nm,
+        limit_nm,
+    } = f.reason
+    else {
+        panic!("{f:?}")
+    };
+    assert_eq!(motor.id.get(), 1);
+    assert!(torque_nm.abs() > 3.3 && limit_nm == 3.0, "{f:?}");
+    assert!(e.to_string().contains("above its 3.00 N·m limit"), "{e}");
+    // The fault action holds the motor where it is: the push ends.
+    bus.motor(1, |m| m.set_jammed(false));
+    for _ in 0..50 {
+        let _ = d.write(&c);
+        bus.advance(PERIOD);
+        let _ = d.read();
+    }
+    let a1 = angle(&bus, 1);
+    assert!(a1.abs() < 1.0, "held near 0°, not driven to 28.6°: {a1}");
+}
+
+#[test]
 fn a_paired_motor_disagreeing_faults_the_module() {
     let (bus, mut d) = active(LARGE);
     bus.motor(3, |m| m.set_jammed(true));
@@ -476,6 +535,7 @@ fn a_paired_motor_disagreeing_faults_the_module() {
             Setpoint::Position {
                 position_rad: 0.8,
                 max_velocity_rad_s: 0.0,
+                max_torque_nm: 0.0,
             },
         )],
     );
@@ -679,6 +739,7 @@ fn interface_sim_runs_in_real_time() {
             Setpoint::Position {
                 position_rad: 0.05,
                 max_velocity_rad_s: 1.0,
+                max_torque_nm: 0.0,
             },
         )],
     );
@@ -705,6 +766,7 @@ fn a_real_time_loop_on_a_busy_machine_has_no_false_timeouts() {
             *m = Setpoint::Position {
                 position_rad: s.position_rad,
                 max_velocity_rad_s: 0.0,
+                max_torque_nm: 0.0,
             };
         }
         for k in 0..2000 {

@@ -133,6 +133,7 @@ fn a_driver_in_this_process_drives_motors_simulated_in_another() {
             Setpoint::Position {
                 position_rad: 0.1,
                 max_velocity_rad_s: 1.0,
+                max_torque_nm: 0.0,
             },
         )],
     );

@@ -23,6 +23,8 @@ impl<T: Transport> ModuleDriver<T> {
                 })
             }
         };
+        // The torque limit in force after this command (0 = none); `Keep` keeps the last.
+        let mut limit = 0.0;
         let r = match sp {
             Setpoint::Keep => Request::ReadStatus2,
             Setpoint::Off => {
@@ -36,7 +38,9 @@ impl<T: Transport> ModuleDriver<T> {
             Setpoint::Position {
                 position_rad,
                 max_velocity_rad_s,
+                max_torque_nm,
             } => {
+                limit = finite("max_torque_nm", max_torque_nm)?.abs();
                 let p = finite("position_rad", position_rad)?;
                 let v = finite("max_velocity_rad_s", max_velocity_rad_s)?
                     .abs()
@@ -56,6 +60,10 @@ impl<T: Transport> ModuleDriver<T> {
                 Request::torque(iq.clamp(-m.max_current_a, m.max_current_a))?
             }
         };
+        if !matches!(sp, Setpoint::Keep) && limit != self.motors[i].torque_limit_nm {
+            self.motors[i].torque_limit_nm = limit;
+            self.motors[i].over_torque = 0;
+        }
         if !matches!(sp, Setpoint::Keep | Setpoint::Off) {
             self.motors[i].off_sent = false;
             self.motors[i].commanded = true;
@@ -203,6 +211,11 @@ impl<T: Transport> ModuleDriver<T> {
         }
         if let Some(reason) = self.check_motor(idx) {
             self.raise(reason);
+        }
+        if r.feedback().is_some() {
+            if let Some(reason) = self.check_torque(idx) {
+                self.raise(reason);
+            }
         }
         if matches!(r, Reply::MultiTurnAngle { .. })
             || (!self.cfg.multi_turn_feedback && r.feedback().is_some())

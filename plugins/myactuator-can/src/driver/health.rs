@@ -4,6 +4,12 @@
 use super::{DriverError, FaultReason, ModuleDriver, MotorState};
 use crate::transport::Transport;
 
+/// How far above a position command's torque limit the measured torque may go (current
+/// ripple, 0.01 A resolution) before it counts.
+pub const TORQUE_LIMIT_MARGIN: f64 = 0.1;
+/// Replies in a row above the limit that fault the module (a spike is not a collision).
+pub const TORQUE_LIMIT_REPLIES: u32 = 3;
+
 impl<T: Transport> ModuleDriver<T> {
     /// Health checks after a reply; the first problem found.
     pub(super) fn check_motor(&self, i: usize) -> Option<FaultReason> {
@@ -22,6 +28,25 @@ impl<T: Transport> ModuleDriver<T> {
             });
         }
         None
+    }
+
+    /// A position-controlled motor whose measured torque stayed above its command's limit (by
+    /// more than [`TORQUE_LIMIT_MARGIN`]) for [`TORQUE_LIMIT_REPLIES`] replies in a row: 0xA4
+    /// cannot carry the limit, so the driver enforces it by faulting (the fault action holds
+    /// the motor where it is, which takes the load off).
+    pub(super) fn check_torque(&mut self, i: usize) -> Option<FaultReason> {
+        let lim = self.motors[i].torque_limit_nm;
+        let t = self.state.motors[i].torque_nm;
+        if lim <= 0.0 || t.abs() <= lim * (1.0 + TORQUE_LIMIT_MARGIN) {
+            self.motors[i].over_torque = 0;
+            return None;
+        }
+        self.motors[i].over_torque += 1;
+        (self.motors[i].over_torque >= TORQUE_LIMIT_REPLIES).then(|| FaultReason::TorqueLimit {
+            motor: self.state.motors[i].label,
+            torque_nm: t,
+            limit_nm: lim,
+        })
     }
 
     /// The pair disagreement of drive `d`, when both its motors have a position from the same

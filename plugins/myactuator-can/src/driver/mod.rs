@@ -74,6 +74,10 @@ struct MotorRt {
     last_wire_deg: f64,
     off_sent: bool,
     commanded: bool,
+    /// Torque limit of the position command in force `[N·m]` (0 = none).
+    torque_limit_nm: f64,
+    /// Replies in a row whose torque was above that limit.
+    over_torque: u32,
 }
 
 /// The driver of one module's MyActuator motors on one bus.
@@ -128,6 +132,8 @@ impl<T: Transport> ModuleDriver<T> {
                     last_wire_deg: m.zero_offset_deg,
                     off_sent: false,
                     commanded: false,
+                    torque_limit_nm: 0.0,
+                    over_torque: 0,
                 });
                 states.push(MotorState {
                     label: MotorLabel {

@@ -76,6 +76,15 @@ pub enum FaultReason {
         /// The tolerance `[rad]`.
         tolerance_rad: f64,
     },
+    /// A motor in position control kept a torque above its limit (0xA4 cannot carry one).
+    TorqueLimit {
+        /// The motor.
+        motor: MotorLabel,
+        /// Its measured output torque `[N·m]`.
+        torque_nm: f64,
+        /// The commanded limit `[N·m]`.
+        limit_nm: f64,
+    },
     /// The clutch's IO node did not answer.
     ClutchNoReply {
         /// The node's request ID.
@@ -111,6 +120,14 @@ impl fmt::Display for FaultReason {
                 temperature_c,
                 limit_c,
             } => write!(f, "{motor} is at {temperature_c:.0} °C, above max_temperature_c = {limit_c:.0} °C"),
+            FaultReason::TorqueLimit {
+                motor,
+                torque_nm,
+                limit_nm,
+            } => write!(
+                f,
+                "{motor} held {torque_nm:.2} N·m in position control, above its {limit_nm:.2} N·m limit"
+            ),
             FaultReason::PairDisagreement {
                 drive,
                 motors,
@@ -236,6 +253,10 @@ pub enum Setpoint {
         position_rad: f64,
         /// Speed limit `[rad/s]`; 0 = the config's `speed_limit_dps`.
         max_velocity_rad_s: f64,
+        /// Torque limit `[N·m]`; 0 = none. 0xA4 has no field for it (V4.2 §2.21.2: the motor's
+        /// own "Max Torque Current" applies), so the driver watches the measured torque and
+        /// faults (holding) when it stays above the limit.
+        max_torque_nm: f64,
     },
     /// Turn at a speed (0xA2).
     Velocity {
@@ -257,9 +278,11 @@ impl Setpoint {
             Setpoint::Position {
                 position_rad,
                 max_velocity_rad_s,
+                max_torque_nm,
             } => Setpoint::Position {
                 position_rad: position_rad * gear_ratio,
                 max_velocity_rad_s: max_velocity_rad_s * gear_ratio,
+                max_torque_nm: max_torque_nm / gear_ratio / n.max(1) as f64,
             },
             Setpoint::Velocity { velocity_rad_s } => Setpoint::Velocity {
                 velocity_rad_s: velocity_rad_s * gear_ratio,
@@ -452,13 +475,15 @@ mod tests {
         let p = Setpoint::Position {
             position_rad: 1.0,
             max_velocity_rad_s: 0.5,
+            max_torque_nm: 8.0,
         }
         .joint_to_motor(2.0, 2);
         assert_eq!(
             p,
             Setpoint::Position {
                 position_rad: 2.0,
-                max_velocity_rad_s: 1.0
+                max_velocity_rad_s: 1.0,
+                max_torque_nm: 2.0,
             }
         );
     }
