@@ -146,6 +146,8 @@ struct State {
     lateness: Vec<u64>,
     commands: u64,
     missed: u64,
+    /// A reset is replacing the failed plugin instance with a fresh one (answered when done).
+    recovering: bool,
     /// Why swaps are off for this module (`driver.swaps`), or `None` when they are allowed.
     swaps_refused: Option<String>,
     /// The one publisher port whose commands this module follows (see [`State::admit`]).
@@ -192,6 +194,12 @@ impl State {
         if let Some(why) = &self.swaps_refused {
             return Err(why.clone());
         }
+        self.prepare_swap(path, requested)
+    }
+
+    /// Starts loading and configuring `path` on the worker; it takes over at a later cycle
+    /// boundary (a swap, or a reset's fresh instance of the same plugin).
+    fn prepare_swap(&mut self, path: PathBuf, requested: bool) -> Result<(), String> {
         if self.swap.is_some() || self.probation.is_some() {
             return Err("a swap is already under way".to_string());
         }
@@ -554,10 +562,12 @@ impl State {
                             }
                         }
                     }
-                    REQUEST_RESET => {
-                        let (ok, text) = self.reset(now);
-                        let _ = req.reply(&reply(self, ok, &text, 0, 0, cycle));
-                    }
+                    REQUEST_RESET => match self.reset(now) {
+                        Some((ok, text)) => {
+                            let _ = req.reply(&reply(self, ok, &text, 0, 0, cycle));
+                        }
+                        None => *waiting = Some(req),
+                    },
                     REQUEST_RELEASE => {
                         let text = match self.source.take() {
                             Some(s) => format!(
@@ -579,37 +589,52 @@ impl State {
                 }
             }
         }
-        if let Some((ok, text, sw, pr)) = self.outcome.take() {
+        if let Some((mut ok, mut text, sw, pr)) = self.outcome.take() {
+            if std::mem::take(&mut self.recovering) {
+                if ok {
+                    self.release(now);
+                    text = format!("reset: {text}");
+                } else {
+                    text = format!("reset refused: the plugin could not be started again: {text}");
+                    self.say(&text);
+                    ok = false;
+                }
+            }
             if let Some(req) = waiting.take() {
                 let _ = req.reply(&reply(self, ok, &text, sw, pr, cycle));
             }
         }
     }
 
-    /// A reset through the driver service: releases the e-stop and the latched faults; a
-    /// plugin in its error state gets one `recover` + `activate` (each reset is one attempt, so
-    /// retries are bounded by the operator). `(ok, what happened)`.
-    fn reset(&mut self, now: u64) -> (bool, String) {
+    /// A reset through the driver service: releases the e-stop and the latched faults, `Some`
+    /// with `(ok, what happened)` at once. A plugin in its error state is not recovered in the
+    /// 1 kHz loop: a fresh instance of it is loaded and configured on the worker thread and
+    /// takes over at a cycle boundary like a swap (`None`: answered once that is done or
+    /// refused; the latch holds meanwhile). Each reset is one attempt, so retries are bounded
+    /// by the operator.
+    fn reset(&mut self, now: u64) -> Option<(bool, String)> {
         if self.current.state() == Lifecycle::Error {
-            if let Err(e) = self
-                .current
-                .recover()
-                .and_then(|()| self.current.activate())
-            {
-                let why = format!(
-                    "reset refused: the plugin did not recover: {}",
-                    error_chain(&e)
-                );
-                self.say(&why);
-                return (false, why);
-            }
+            let path = self.current_path.clone();
+            return match self.prepare_swap(path, true) {
+                Ok(()) => {
+                    self.recovering = true;
+                    self.say("reset: starting a fresh instance of the failed plugin");
+                    None
+                }
+                Err(why) => Some((false, format!("reset refused: {why}"))),
+            };
         }
+        self.release(now);
+        Some((true, "reset".to_string()))
+    }
+
+    /// Releases the e-stop and every latched fault.
+    fn release(&mut self, now: u64) {
         if self.driver_failed_at.take().is_some() {
             self.say("driver fault released by reset");
         }
         self.ctl.reset(now);
         self.event(EventKind::EStopCleared, 0, 0, "reset by request");
-        (true, "reset".to_string())
     }
 
     /// `--watch`: swaps when the plugin file changed and then stayed the same for one more
@@ -786,6 +811,7 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         commands: 0,
         missed: 0,
         swaps_refused,
+        recovering: false,
         source: None,
         dropped: 0,
         dropping: false,

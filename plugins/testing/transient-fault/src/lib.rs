@@ -1,11 +1,17 @@
 //! An ideal driver that fails exactly one read (the `fail_at`-th, default 300) and works again
 //! afterwards: the host must latch the fault and hold, not carry on as if nothing happened.
+//! The fault is the "hardware's", not the instance's: it happens once per loaded library, so a
+//! fresh instance made by a reset works.
 #![allow(missing_docs)]
 
 #[path = "../../common.rs"]
 mod common;
 
 use pbt_plugin_sdk::{Commands, Config, CycleTime, Driver, DriverError, Feedback, HandOver};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Whether the one fault has happened (in any instance of this library).
+static FAILED: AtomicBool = AtomicBool::new(false);
 
 pub struct D {
     ideal: common::Ideal,
@@ -32,7 +38,7 @@ impl Driver for D {
     }
     fn read(&mut self, t: &CycleTime, out: &mut Feedback) -> Result<(), DriverError> {
         self.reads += 1;
-        if self.reads == self.fail_at {
+        if self.reads == self.fail_at && !FAILED.swap(true, Ordering::SeqCst) {
             return Err(DriverError::hardware(format!(
                 "deliberate transient fault at read {}",
                 self.reads
