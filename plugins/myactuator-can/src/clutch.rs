@@ -6,16 +6,26 @@
 //! (0x141–0x160, 0x241–0x260, 0x280).
 //! - Request to `request_id` (default `0x301`): `[0x01, channel, state (0 off / 1 on), 0, 0, 0, 0, 0]`.
 //! - Reply from `request_id + 0x80`: the same bytes once the output has switched.
+//! - Read an input (the clutch's sensor, when it has one): `[0x02, channel, 0, 0, 0, 0, 0, 0]`;
+//!   reply `[0x02, channel, level (0 / 1), 0, 0, 0, 0, 0]`.
 //!
 //! # GPIO
 //! A GPIO line exported through sysfs: the driver writes `1` or `0` to its `value` file
-//! (e.g. `/sys/class/gpio/gpio17/value`). Tests point it at an ordinary file.
+//! (e.g. `/sys/class/gpio/gpio17/value`), and reads a sensor line's `value` file the same way.
+//! Tests point them at ordinary files.
+//!
+//! # Sensed or commanded
+//! Without a sensor the driver can only report what it last commanded (the output switched);
+//! with one (`sense_channel` on the IO node, `sense_path` for GPIO) it reports what the sensor
+//! reads, marked as sensed, and the host's `clutch_sensor = true` insists on that.
 
 use pbt_myactuator_protocol::Frame;
 use std::path::PathBuf;
 
 /// Command byte of "set output" in the IO node protocol.
 pub const IO_SET_OUTPUT: u8 = 0x01;
+/// Command byte of "read input" in the IO node protocol.
+pub const IO_READ_INPUT: u8 = 0x02;
 /// An IO node replies from its request ID plus this.
 pub const IO_REPLY_OFFSET: u16 = 0x80;
 
@@ -33,6 +43,83 @@ pub fn io_reply_frame(request_id: u16, channel: u8, on: bool) -> Frame {
         (request_id + IO_REPLY_OFFSET) & pbt_myactuator_protocol::MAX_STANDARD_ID,
         [IO_SET_OUTPUT, channel, u8::from(on), 0, 0, 0, 0, 0],
     )
+}
+
+/// The request reading input `channel` of the IO node at `request_id`.
+pub fn io_read_frame(request_id: u16, channel: u8) -> Frame {
+    Frame::new8(request_id, [IO_READ_INPUT, channel, 0, 0, 0, 0, 0, 0])
+}
+
+/// The IO node's reply to [`io_read_frame`]: input `channel` is at `level`.
+pub fn io_input_reply_frame(request_id: u16, channel: u8, level: bool) -> Frame {
+    Frame::new8(
+        (request_id + IO_REPLY_OFFSET) & pbt_myactuator_protocol::MAX_STANDARD_ID,
+        [IO_READ_INPUT, channel, u8::from(level), 0, 0, 0, 0, 0],
+    )
+}
+
+/// The channel of a read-input request frame.
+pub fn parse_io_read(frame: &Frame) -> Option<u8> {
+    match frame.data() {
+        [IO_READ_INPUT, channel, ..] if frame.data().len() == 8 => Some(*channel),
+        _ => None,
+    }
+}
+
+/// `(channel, level)` when `frame` is an input reply of the IO node at `request_id`.
+pub fn parse_io_input_reply(frame: &Frame, request_id: u16) -> Option<(u8, bool)> {
+    if frame.id() != (request_id + IO_REPLY_OFFSET) & pbt_myactuator_protocol::MAX_STANDARD_ID {
+        return None;
+    }
+    match frame.data() {
+        [IO_READ_INPUT, channel, level, ..] if frame.data().len() == 8 && *level <= 1 => {
+            Some((*channel, *level == 1))
+        }
+        _ => None,
+    }
+}
+
+/// The clutch's sensor, when it has one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ClutchSensor {
+    /// An input channel of the IO node that switches the clutch.
+    IoInput {
+        /// Input channel 0–7.
+        channel: u8,
+        /// True when a low level means engaged.
+        active_low: bool,
+    },
+    /// A GPIO line's sysfs `value` file.
+    Gpio {
+        /// The file.
+        value_path: PathBuf,
+        /// True when a low level means engaged.
+        active_low: bool,
+    },
+}
+
+impl ClutchSensor {
+    /// Whether a sensor `level` means engaged.
+    pub fn engaged(&self, level: bool) -> bool {
+        match self {
+            ClutchSensor::IoInput { active_low, .. } | ClutchSensor::Gpio { active_low, .. } => {
+                level != *active_low
+            }
+        }
+    }
+}
+
+/// Reads a GPIO level (`0` or `1` in the file).
+pub(crate) fn read_gpio(path: &std::path::Path) -> std::io::Result<bool> {
+    let text = std::fs::read_to_string(path)?;
+    match text.trim() {
+        "0" => Ok(false),
+        "1" => Ok(true),
+        other => Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("expected 0 or 1, read {other:?}"),
+        )),
+    }
 }
 
 /// `(channel, on)` of an IO request frame.

@@ -117,6 +117,10 @@ fn fill(state: &ModuleState, time: &CycleTime, out: &mut Feedback) {
         ClutchState::Released => clutch::RELEASED,
         ClutchState::Engaged => clutch::ENGAGED,
         ClutchState::Switching { .. } => clutch::MOVING,
+    } | if state.clutch_sensed {
+        clutch::SENSED
+    } else {
+        0
     };
     match &state.fault {
         Some(f) => {

@@ -632,6 +632,76 @@ fn clutch_on_an_io_node_and_on_a_gpio_line() {
 }
 
 #[test]
+fn a_clutch_with_a_sensor_reports_what_the_sensor_reads() {
+    // Input 1 of the IO node senses the clutch; it takes 30 ms (the sim's default) to switch.
+    let text = LARGE.replace("channel = 0", "channel = 0\nsense_channel = 1");
+    let (bus, mut d) = active(&text);
+    let mut cmd = ModuleCommand::keep(d.config());
+    run(&bus, &mut d, &cmd, 2).unwrap();
+    assert_eq!(d.state().clutch, ClutchState::Released);
+    assert!(d.state().clutch_sensed);
+    cmd.clutch = ClutchRequest::Engage;
+    run(&bus, &mut d, &cmd, 2).unwrap();
+    // The output switched at once, the clutch itself not yet: the sensor says released.
+    assert_eq!(bus.io_output(0x301, 0), Some(true));
+    assert_eq!(d.state().clutch, ClutchState::Released);
+    run(&bus, &mut d, &cmd, 10).unwrap();
+    assert_eq!(d.state().clutch, ClutchState::Engaged, "after 48 ms");
+    assert_eq!(bus.io_clutch_engaged(0x301), Some(true));
+    // A clutch that sticks: the output says released, the sensor keeps saying engaged (the
+    // host's clutch timeout then latches a fault).
+    bus.set_io_clutch_stuck(0x301, true);
+    cmd.clutch = ClutchRequest::Release;
+    run(&bus, &mut d, &cmd, 50).unwrap();
+    assert_eq!(bus.io_output(0x301, 0), Some(false));
+    assert_eq!(d.state().clutch, ClutchState::Engaged);
+    // The sensor's node falls silent: a fault, not a stale reading.
+    bus.set_io_silent(0x301, true);
+    let e = run(&bus, &mut d, &cmd, 5).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("clutch IO node 0x301 did not answer"),
+        "{e}"
+    );
+
+    // Without a sensor the state is the commanded one, and not marked sensed.
+    let (bus, mut d) = active(LARGE);
+    run(&bus, &mut d, &cmd, 2).unwrap();
+    assert!(!d.state().clutch_sensed);
+
+    // A GPIO sensor line (a plain file here), active low.
+    let dir = std::env::temp_dir().join(format!("pbt-can-sense-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (out, sense) = (dir.join("out"), dir.join("sense"));
+    std::fs::write(&sense, "1\n").unwrap();
+    let text = LARGE.replace(
+        "kind = \"io-node\"\nrequest_id = 0x301\nchannel = 0",
+        &format!(
+            "kind = \"gpio\"\nvalue_path = {:?}\nsense_path = {:?}\nsense_active_low = true",
+            out.display().to_string(),
+            sense.display().to_string()
+        ),
+    );
+    let (bus, mut d) = active(&text);
+    cmd.clutch = ClutchRequest::Engage;
+    run(&bus, &mut d, &cmd, 1).unwrap();
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "1\n");
+    assert_eq!(
+        d.state().clutch,
+        ClutchState::Released,
+        "the sensor reads high: released"
+    );
+    std::fs::write(&sense, "0\n").unwrap();
+    run(&bus, &mut d, &cmd, 1).unwrap();
+    assert_eq!(d.state().clutch, ClutchState::Engaged);
+    assert!(d.state().clutch_sensed);
+    std::fs::write(&sense, "x\n").unwrap();
+    let e = run(&bus, &mut d, &cmd, 1).unwrap_err();
+    assert!(e.to_string().contains("clutch sensor"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn deactivate_locks_the_brakes_and_a_swap_out_leaves_the_motors_alone() {
     let (bus, mut d) = active(LARGE);
     let cmd = ModuleCommand::joints(

@@ -436,7 +436,8 @@ impl Driver for SimDriver {
             *o = m.feedback(&self.settings.noise, &mut self.rng);
             flags |= o.fault_flags;
         }
-        out.clutch = self.clutch.code();
+        // The simulated clutch is the physical one: its state is what a sensor would see.
+        out.clutch = self.clutch.code() | clutch::SENSED;
         out.fault_flags = flags;
         out.set_fault_text(&self.fault_text);
         Ok(())

@@ -108,6 +108,7 @@ struct RawUnit {
     phi_min: Option<f64>,
     phi_max: Option<f64>,
     phi_cable_limit: Option<f64>,
+    clutch_sensor: Option<bool>,
     phi_rate_max: Option<f64>,
     theta_rate_max: Option<f64>,
     motors: Option<RawMotors>,
@@ -464,6 +465,9 @@ impl Builder<'_> {
                     u.$field = v;
                 }
             };
+        }
+        if let Some(v) = r.clutch_sensor {
+            u.clutch_sensor = v;
         }
         set!(l, |v| v > 0.0, "must be a positive length [m]");
         set!(t, |v| v >= 0.0, "must be ≥ 0 [m]");

@@ -46,6 +46,9 @@ pub struct UnitSpec {
     pub theta_rate_max: f64,
     /// Motors of the unit.
     pub motors: UnitMotors,
+    /// `clutch_sensor`: the clutch has a sensor, so its driver must report a sensed state (not
+    /// the state it last commanded); the mode follows only a sensed clutch. By default, false.
+    pub clutch_sensor: bool,
     /// The driver plugin for this unit's module.
     pub driver: DriverSpec,
 }
@@ -72,6 +75,7 @@ impl UnitSpec {
             phi_rate_max: 2.0,
             theta_rate_max: 2.0,
             motors: p.motors,
+            clutch_sensor: false,
             driver: DriverSpec::default(),
         }
     }

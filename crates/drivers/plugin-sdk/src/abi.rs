@@ -113,6 +113,9 @@ pub mod clutch {
     pub const MOVING: u32 = 2;
     /// Not known (no clutch, no reading yet, fault).
     pub const UNKNOWN: u32 = 3;
+    /// Or-ed into a state: it was measured by a sensor, not inferred from the last command.
+    /// A host reads the state from the low byte (`code & 0xFF`).
+    pub const SENSED: u32 = 1 << 8;
 }
 
 /// Clutch requests of [`Commands::clutch`].

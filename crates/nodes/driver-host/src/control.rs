@@ -292,10 +292,23 @@ impl Controller {
         let motors = fb.motors();
         let p = &self.p;
         let c = Clutch::from_code(fb.clutch as u8);
-        match (c, self.switching) {
-            (Clutch::Engaged, _) => self.mode = Mode::Bending,
-            (Clutch::Released, _) => self.mode = Mode::Prismatic,
-            _ => {}
+        let sensed = fb.clutch & pbt_plugin_sdk::clutch::SENSED != 0;
+        if p.clutch_sensor && !sensed && matches!(c, Clutch::Engaged | Clutch::Released) {
+            // The mode must not follow what the driver merely commanded.
+            self.feedback_fault.get_or_insert_with(|| {
+                (
+                    fault::CLUTCH,
+                    "the clutch has a sensor (clutch_sensor = true) but the driver reports an \
+                     unsensed clutch state: holding until reset"
+                        .to_string(),
+                )
+            });
+        } else {
+            match (c, self.switching) {
+                (Clutch::Engaged, _) => self.mode = Mode::Bending,
+                (Clutch::Released, _) => self.mode = Mode::Prismatic,
+                _ => {}
+            }
         }
         if let Some((target, started)) = self.switching {
             if self.mode == target {
@@ -305,9 +318,9 @@ impl Controller {
             } else if now_ns.saturating_sub(started) > self.cfg.clutch_timeout.as_nanos() as u64 {
                 self.switching = None;
                 self.clutch_request = clutch_request::KEEP;
-                self.flags |= fault::CLUTCH;
-                self.text = format!(
-                    "clutch did not reach {} within {:?}",
+                // Latched: a later command does not clear it, only a reset does.
+                let why = format!(
+                    "clutch did not reach {} within {:?}: holding until reset",
                     if target == Mode::Bending {
                         "engaged"
                     } else {
@@ -315,6 +328,7 @@ impl Controller {
                     },
                     self.cfg.clutch_timeout
                 );
+                self.feedback_fault.get_or_insert((fault::CLUTCH, why));
                 self.notices.push(Notice::ClutchTimeout(target));
             }
         }
@@ -946,6 +960,51 @@ mod tests {
             "{:?}",
             m.motors[1]
         );
+    }
+
+    #[test]
+    fn a_clutch_with_a_sensor_needs_a_sensed_state_and_a_timeout_latches() {
+        let mut p = ModuleParams::new(&ArmSpec::demo_two_units(), 1).unwrap();
+        p.clutch_sensor = true;
+        let mut c = Controller::new(p.clone(), ControllerConfig::default());
+        // A commanded (unsensed) "engaged" does not switch the mode: it faults.
+        c.update(&fb(0.0, clutch::ENGAGED), 1000 * MS);
+        assert_eq!(c.mode(), Mode::Prismatic);
+        c.on_command(&cmd(1, 1000 * MS, 0.0, 0), 1000 * MS).unwrap();
+        c.commands(1001 * MS);
+        assert_eq!(c.hold_reason(), Some(HoldReason::Fault));
+        assert!(
+            c.feedback_fault().unwrap().contains("unsensed"),
+            "{:?}",
+            c.feedback_fault()
+        );
+        // A sensed one does.
+        let mut c = Controller::new(p, ControllerConfig::default());
+        c.update(&fb(0.0, clutch::ENGAGED | clutch::SENSED), 1000 * MS);
+        assert_eq!(c.mode(), Mode::Bending);
+        assert_eq!(c.feedback_fault(), None);
+        // A clutch that never gets there: the timeout latches, and the next command (with no
+        // mode request) does not clear it; a reset does.
+        let mut c = ctl();
+        c.update(&fb(0.0, clutch::RELEASED), 1000 * MS);
+        c.on_command(&cmd(1, 1000 * MS, 0.0, MODE_REQUEST_BENDING), 1000 * MS)
+            .unwrap();
+        c.commands(1001 * MS);
+        c.update(&fb(0.0, clutch::MOVING), 1002 * MS);
+        c.update(&fb(0.0, clutch::MOVING), 2100 * MS);
+        assert!(c
+            .take_notices()
+            .contains(&Notice::ClutchTimeout(Mode::Bending)));
+        c.on_command(&cmd(2, 2100 * MS, 0.3, 0), 2100 * MS).unwrap();
+        c.commands(2101 * MS);
+        assert_eq!(c.hold_reason(), Some(HoldReason::Fault));
+        let s = c.update(&fb(0.0, clutch::RELEASED), 2102 * MS);
+        assert_ne!(s.fault_flags & fault::CLUTCH, 0);
+        c.reset(2103 * MS);
+        c.update(&fb(0.0, clutch::RELEASED), 2104 * MS);
+        c.on_command(&cmd(3, 2104 * MS, 0.3, 0), 2104 * MS).unwrap();
+        c.commands(2105 * MS);
+        assert_eq!(c.hold_reason(), None);
     }
 
     /// Any f64, the awkward ones often.

@@ -47,6 +47,8 @@ pub struct ModuleParams {
     pub plugin: String,
     /// The plugin's own config table as TOML text.
     pub plugin_config: String,
+    /// The clutch has a sensor: only a sensed clutch state counts (`clutch_sensor`).
+    pub clutch_sensor: bool,
     /// Whether the driver may be swapped (`driver.swaps`; see [`pbt_model::DriverSpec`]).
     pub swaps: Option<bool>,
 }
@@ -145,6 +147,7 @@ impl ModuleParams {
             plugin: u.driver.plugin.clone(),
             plugin_config: u.driver.config_text(),
             swaps: u.driver.swaps,
+            clutch_sensor: u.clutch_sensor,
         })
     }
 

@@ -430,11 +430,18 @@ fn a_driver_fault_latches_a_hold_until_reset() {
     // prepared on the loader thread and takes over at a cycle boundary.
     let r = request_reset(&h.ns, 1, WAIT).expect("reset");
     assert!(
-        r.ok == 1 && r.message.as_str().starts_with("reset: swapped to testing-transient-fault"),
+        r.ok == 1
+            && r.message
+                .as_str()
+                .starts_with("reset: swapped to testing-transient-fault"),
         "{:?}",
         r.message.as_str()
     );
-    assert!(h.log().contains("reset: starting a fresh instance"), "{}", h.log());
+    assert!(
+        h.log().contains("reset: starting a fresh instance"),
+        "{}",
+        h.log()
+    );
     h.stream(Duration::from_millis(400), 0, |_| (0.0, 0.9), |_, _| {});
     let s = h.wait_for("following after the reset", |s| {
         (s.theta_rad - 0.9).abs() < 0.01

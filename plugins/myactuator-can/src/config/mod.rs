@@ -28,6 +28,7 @@
 //! kind = "io-node"
 //! request_id = 0x301
 //! channel = 0
+//! sense_channel = 1           # the clutch's sensor (gpio: sense_path = "…/value"); optional
 //! ```
 //!
 //! Every field but `interface` and the drives has a default; a missing gear ratio, motor ID,
@@ -38,7 +39,7 @@
 
 mod raw;
 
-use crate::clutch::{ClutchOutput, IO_REPLY_OFFSET};
+use crate::clutch::{ClutchOutput, ClutchSensor, IO_REPLY_OFFSET};
 use pbt_model::{Mode, MotorSpec, Transmission, MAX_MOTORS};
 use pbt_myactuator_protocol::{classify, MotorId, PidIndex, PidLayout};
 use std::collections::BTreeSet;
@@ -186,6 +187,9 @@ pub enum FaultAction {
 pub struct SimSettings {
     /// Reply latency `[ms]`. By default, 2.
     pub latency_ms: f64,
+    /// Time the simulated clutch takes to switch after its output did `[ms]` (what its sensor
+    /// shows). By default, 30.
+    pub clutch_switch_ms: f64,
 }
 
 /// The whole driver configuration.
@@ -216,6 +220,9 @@ pub struct DriverConfig {
     pub pid: Vec<(PidIndex, f64)>,
     /// The clutch. By default, none.
     pub clutch: ClutchOutput,
+    /// The clutch's sensor (`sense_channel` / `sense_path`). By default, none: the clutch
+    /// state is the one last commanded.
+    pub clutch_sensor: Option<ClutchSensor>,
     /// Reaction to a fault. By default, hold.
     pub fault_action: FaultAction,
     /// Most cycles with requests in flight before the driver skips a cycle (a loop faster than the
@@ -299,6 +306,10 @@ fn build(raw: raw::Config) -> Result<DriverConfig, ConfigError> {
         raw::PidLayoutName::V3 => PidLayoutChoice::Fixed(PidLayout::V3),
         raw::PidLayoutName::V4 => PidLayoutChoice::Fixed(PidLayout::V4),
     };
+    let (clutch, clutch_sensor) = match raw.clutch {
+        None => (ClutchOutput::None, None),
+        Some(c) => build_clutch(c)?,
+    };
     Ok(DriverConfig {
         interface,
         drives,
@@ -311,14 +322,18 @@ fn build(raw: raw::Config) -> Result<DriverConfig, ConfigError> {
         speed_limit_dps: in_range("speed_limit_dps", raw.speed_limit_dps, 1.0, 65535.0)?,
         pid_layout,
         pid: build_pid(raw.pid)?,
-        clutch: match raw.clutch {
-            None => ClutchOutput::None,
-            Some(c) => build_clutch(c)?,
-        },
+        clutch,
+        clutch_sensor,
         fault_action: raw.fault_action,
         max_in_flight: max_in_flight as u32,
         sim: SimSettings {
             latency_ms: in_range("sim.latency_ms", raw.sim.latency_ms, 0.0, 100.0)?,
+            clutch_switch_ms: in_range(
+                "sim.clutch_switch_ms",
+                raw.sim.clutch_switch_ms,
+                0.0,
+                10_000.0,
+            )?,
         },
     })
 }
@@ -573,7 +588,7 @@ fn build_pid(
     Ok(out)
 }
 
-fn build_clutch(c: raw::Clutch) -> Result<ClutchOutput, ConfigError> {
+fn build_clutch(c: raw::Clutch) -> Result<(ClutchOutput, Option<ClutchSensor>), ConfigError> {
     let kind = c
         .kind
         .ok_or_else(|| err("clutch.kind", "missing: \"io-node\", \"gpio\" or \"none\""))?;
@@ -592,7 +607,20 @@ fn build_clutch(c: raw::Clutch) -> Result<ClutchOutput, ConfigError> {
         ),
         ("value_path", c.value_path.is_some(), raw::ClutchKind::Gpio),
         ("active_low", c.active_low.is_some(), raw::ClutchKind::Gpio),
+        (
+            "sense_channel",
+            c.sense_channel.is_some(),
+            raw::ClutchKind::IoNode,
+        ),
+        ("sense_path", c.sense_path.is_some(), raw::ClutchKind::Gpio),
     ];
+    let sense_active_low = c.sense_active_low.unwrap_or(false);
+    if c.sense_active_low.is_some() && c.sense_channel.is_none() && c.sense_path.is_none() {
+        return Err(err(
+            "clutch.sense_active_low",
+            "there is no sensor: give sense_channel (io-node) or sense_path (gpio)",
+        ));
+    }
     if let Some((name, ..)) = given.iter().find(|(_, set, of)| *set && *of != kind) {
         let own: Vec<&str> = given
             .iter()
@@ -607,7 +635,21 @@ fn build_clutch(c: raw::Clutch) -> Result<ClutchOutput, ConfigError> {
             ),
         ));
     }
-    Ok(match kind {
+    let sensor = match (c.sense_channel, &c.sense_path) {
+        (Some(ch), _) => Some(ClutchSensor::IoInput {
+            channel: u8::try_from(ch)
+                .ok()
+                .filter(|c| *c < 8)
+                .ok_or_else(|| err("clutch.sense_channel", format!("must be 0–7, got {ch}")))?,
+            active_low: sense_active_low,
+        }),
+        (None, Some(p)) => Some(ClutchSensor::Gpio {
+            value_path: PathBuf::from(p),
+            active_low: sense_active_low,
+        }),
+        (None, None) => None,
+    };
+    let output = match kind {
         raw::ClutchKind::None => ClutchOutput::None,
         raw::ClutchKind::IoNode => {
             let id = c.request_id.unwrap_or(0x301);
@@ -645,7 +687,8 @@ fn build_clutch(c: raw::Clutch) -> Result<ClutchOutput, ConfigError> {
                 active_low: c.active_low.unwrap_or(false),
             }
         }
-    })
+    };
+    Ok((output, sensor))
 }
 #[cfg(test)]
 mod tests {

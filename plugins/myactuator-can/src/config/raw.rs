@@ -37,6 +37,9 @@ mod defaults {
     pub fn latency_ms() -> f64 {
         2.0
     }
+    pub fn clutch_switch_ms() -> f64 {
+        30.0
+    }
     pub fn direction() -> f64 {
         1.0
     }
@@ -100,6 +103,9 @@ pub(super) struct Clutch {
     pub on_releases: Option<bool>,
     pub value_path: Option<String>,
     pub active_low: Option<bool>,
+    pub sense_channel: Option<i64>,
+    pub sense_path: Option<String>,
+    pub sense_active_low: Option<bool>,
 }
 
 /// `clutch.kind`.
@@ -117,12 +123,15 @@ pub(super) enum ClutchKind {
 pub(super) struct Sim {
     #[serde(default = "defaults::latency_ms")]
     pub latency_ms: f64,
+    #[serde(default = "defaults::clutch_switch_ms")]
+    pub clutch_switch_ms: f64,
 }
 
 impl Default for Sim {
     fn default() -> Self {
         Sim {
             latency_ms: defaults::latency_ms(),
+            clutch_switch_ms: defaults::clutch_switch_ms(),
         }
     }
 }

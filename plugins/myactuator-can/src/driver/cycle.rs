@@ -6,7 +6,9 @@ use super::{
     rad_to_wire, ClutchRequest, ClutchState, DriverError, FaultReason, ModuleCommand, ModuleDriver,
     ModuleState, Pending, Phase, Setpoint, Target,
 };
-use crate::clutch::{io_request_frame, write_gpio, ClutchOutput};
+use crate::clutch::{
+    io_read_frame, io_request_frame, read_gpio, write_gpio, ClutchOutput, ClutchSensor,
+};
 use crate::transport::Transport;
 use pbt_myactuator_protocol::{Frame, Reply, Request};
 use std::time::Duration;
@@ -136,10 +138,55 @@ impl<T: Transport> ModuleDriver<T> {
         if result.is_ok() && !faulted {
             result = self.write_clutch(cmd.clutch);
         }
+        if result.is_ok() {
+            result = self.sense_clutch();
+        }
         if result.is_ok() && faulted {
             return Err(self.fault_error());
         }
         result
+    }
+
+    /// Reads the clutch's sensor, if it has one: the GPIO line at once, the IO node's input
+    /// through a request answered within the reply timeout.
+    fn sense_clutch(&mut self) -> Result<(), DriverError> {
+        let (ClutchOutput::IoNode { request_id, .. }, Some(ClutchSensor::IoInput { channel, .. })) =
+            (&self.cfg.clutch, &self.cfg.clutch_sensor)
+        else {
+            if let Some(sensor @ ClutchSensor::Gpio { value_path, .. }) = &self.cfg.clutch_sensor {
+                return match read_gpio(value_path) {
+                    Ok(level) => {
+                        self.state.clutch = if sensor.engaged(level) {
+                            ClutchState::Engaged
+                        } else {
+                            ClutchState::Released
+                        };
+                        self.state.clutch_sensed = true;
+                        Ok(())
+                    }
+                    Err(e) => {
+                        let message = format!("clutch sensor {}: {e}", value_path.display());
+                        self.raise(FaultReason::ClutchGpio { message });
+                        Err(self.fault_error())
+                    }
+                };
+            }
+            return Ok(());
+        };
+        let (request_id, channel) = (*request_id, *channel);
+        // One read in flight at a time: a slow node is caught by its deadline, not flooded.
+        if self.pending.iter().any(|p| p.target == Target::IoInput) {
+            return Ok(());
+        }
+        self.send(&io_read_frame(request_id, channel))?;
+        let deadline = self.bus.now() + self.cfg.reply_timeout;
+        self.pending.push(Pending {
+            target: Target::IoInput,
+            cycle: self.state.cycle,
+            deadline,
+            critical: true,
+        });
+        Ok(())
     }
 
     fn write_clutch(&mut self, req: ClutchRequest) -> Result<(), DriverError> {
@@ -173,7 +220,9 @@ impl<T: Transport> ModuleDriver<T> {
                     critical: true,
                 });
                 self.clutch_target = Some(engage);
-                self.state.clutch = ClutchState::Switching { engage };
+                if self.cfg.clutch_sensor.is_none() {
+                    self.state.clutch = ClutchState::Switching { engage };
+                }
                 Ok(())
             }
             ClutchOutput::Gpio { value_path, .. } => {
@@ -181,11 +230,13 @@ impl<T: Transport> ModuleDriver<T> {
                 match write_gpio(&value_path, level) {
                     Ok(()) => {
                         self.clutch_target = Some(engage);
-                        self.state.clutch = if engage {
-                            ClutchState::Engaged
-                        } else {
-                            ClutchState::Released
-                        };
+                        if self.cfg.clutch_sensor.is_none() {
+                            self.state.clutch = if engage {
+                                ClutchState::Engaged
+                            } else {
+                                ClutchState::Released
+                            };
+                        }
                         Ok(())
                     }
                     Err(e) => {
@@ -246,9 +297,9 @@ impl<T: Transport> ModuleDriver<T> {
                     command,
                     timeout: self.cfg.reply_timeout,
                 },
-                Target::Io { engage } => {
+                Target::Io { .. } | Target::IoInput => {
                     self.state.clutch = ClutchState::Unknown;
-                    let _ = engage;
+                    self.state.clutch_sensed = false;
                     FaultReason::ClutchNoReply {
                         request_id: match self.cfg.clutch {
                             ClutchOutput::IoNode { request_id, .. } => request_id,

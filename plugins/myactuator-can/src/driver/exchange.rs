@@ -2,7 +2,7 @@
 //! matching received frames to them, and applying replies to the measured state.
 
 use super::{wire_to_rad, ClutchState, DriverError, MissingReply, ModuleDriver, Pending, Target};
-use crate::clutch::{parse_io_reply, ClutchOutput};
+use crate::clutch::{parse_io_input_reply, parse_io_reply, ClutchOutput};
 use crate::transport::{Transport, TransportError};
 use pbt_myactuator_protocol::{decode, Address, Frame, Message, Reply, Request};
 
@@ -73,7 +73,7 @@ impl<T: Transport> ModuleDriver<T> {
             .drain(..)
             .filter_map(|p| match p.target {
                 Target::Motor { idx, command } => Some((idx, command)),
-                Target::Io { .. } => None,
+                Target::Io { .. } | Target::IoInput => None,
             })
             .map(|(idx, command)| MissingReply {
                 motor: self.state.motors[idx].label,
@@ -94,6 +94,26 @@ impl<T: Transport> ModuleDriver<T> {
     /// Matches a received frame to the oldest pending request it answers.
     pub(super) fn match_reply(&mut self, f: &Frame) -> Option<(Pending, Reply)> {
         if let ClutchOutput::IoNode { request_id, .. } = self.cfg.clutch {
+            if let Some((_, level)) = parse_io_input_reply(f, request_id) {
+                let pos = self
+                    .pending
+                    .iter()
+                    .position(|p| p.target == Target::IoInput);
+                match (pos, &self.cfg.clutch_sensor) {
+                    (Some(k), Some(sensor)) => {
+                        self.pending.remove(k);
+                        self.state.stats.replies += 1;
+                        self.state.clutch = if sensor.engaged(level) {
+                            ClutchState::Engaged
+                        } else {
+                            ClutchState::Released
+                        };
+                        self.state.clutch_sensed = true;
+                    }
+                    _ => self.state.stats.unexpected += 1,
+                }
+                return None;
+            }
             if let Some((_, on)) = parse_io_reply(f, request_id) {
                 let engage = self.cfg.clutch.level(true) == on;
                 let pos = self
@@ -104,11 +124,15 @@ impl<T: Transport> ModuleDriver<T> {
                     Some(k) => {
                         self.pending.remove(k);
                         self.state.stats.replies += 1;
-                        self.state.clutch = if engage {
-                            ClutchState::Engaged
-                        } else {
-                            ClutchState::Released
-                        };
+                        // The output switched; with a sensor, only the sensor says where
+                        // the clutch is.
+                        if self.cfg.clutch_sensor.is_none() {
+                            self.state.clutch = if engage {
+                                ClutchState::Engaged
+                            } else {
+                                ClutchState::Released
+                            };
+                        }
                         None
                     }
                     None => {

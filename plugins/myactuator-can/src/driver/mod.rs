@@ -53,8 +53,15 @@ use std::time::Duration;
 /// What a pending request waits for an answer from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Target {
-    Motor { idx: usize, command: Command },
-    Io { engage: bool },
+    Motor {
+        idx: usize,
+        command: Command,
+    },
+    Io {
+        engage: bool,
+    },
+    /// A read of the clutch sensor's input on the IO node.
+    IoInput,
 }
 
 /// A request sent and not yet answered.
@@ -168,6 +175,7 @@ impl<T: Transport> ModuleDriver<T> {
                 motors: states,
                 drives,
                 clutch: ClutchState::Unknown,
+                clutch_sensed: false,
                 fault: None,
                 stats: BusStats::default(),
             },

@@ -2,9 +2,9 @@
 //! motors (in this process or in another).
 
 use super::DriverError;
-use crate::clutch::ClutchOutput;
+use crate::clutch::{ClutchOutput, ClutchSensor};
 use crate::config::{DriverConfig, Interface};
-use crate::sim::{BusTiming, SimBus, SimClock, SimMotorSpec};
+use crate::sim::{BusTiming, SimBus, SimClock, SimClutchWiring, SimMotorSpec};
 use crate::transport::{SocketCanTransport, Transport};
 use std::time::Duration;
 
@@ -25,8 +25,29 @@ pub fn sim_bus_for(cfg: &DriverConfig, clock: SimClock) -> SimBus {
         spec.has_brake = m.has_brake;
         bus.add_motor(spec);
     }
-    if let ClutchOutput::IoNode { request_id, .. } = cfg.clutch {
-        bus.add_io_node(request_id);
+    match (&cfg.clutch, &cfg.clutch_sensor) {
+        (
+            ClutchOutput::IoNode {
+                request_id,
+                channel,
+                on_releases,
+            },
+            Some(ClutchSensor::IoInput {
+                channel: input,
+                active_low,
+            }),
+        ) => bus.add_io_node_with_clutch(
+            *request_id,
+            SimClutchWiring {
+                output: *channel,
+                on_releases: *on_releases,
+                input: *input,
+                sense_active_low: *active_low,
+                switch: Duration::from_secs_f64(cfg.sim.clutch_switch_ms / 1000.0),
+            },
+        ),
+        (ClutchOutput::IoNode { request_id, .. }, _) => bus.add_io_node(*request_id),
+        _ => {}
     }
     bus
 }

@@ -437,6 +437,8 @@ pub struct ModuleState {
     pub drives: Vec<DriveState>,
     /// The clutch.
     pub clutch: ClutchState,
+    /// `clutch` was read from the clutch's sensor (not inferred from the last command).
+    pub clutch_sensed: bool,
     /// The fault, while in the fault state.
     pub fault: Option<Fault>,
     /// Traffic counters.

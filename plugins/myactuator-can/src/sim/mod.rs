@@ -32,7 +32,7 @@ mod remote;
 pub use motor::{SimMode, SimMotor, SimMotorSpec};
 pub use remote::{RemoteSimTransport, SimBusServer};
 
-use crate::clutch::{io_reply_frame, parse_io_request};
+use crate::clutch::{io_input_reply_frame, io_reply_frame, parse_io_read, parse_io_request};
 use crate::transport::{Transport, TransportError};
 use pbt_myactuator_protocol::{decode, Address, Frame, Message};
 use std::collections::BTreeMap;
@@ -113,6 +113,43 @@ impl Default for BusTiming {
 struct SimIoNode {
     outputs: [bool; 8],
     silent: bool,
+    /// The clutch wired to this node, with its sensor.
+    clutch: Option<SimClutch>,
+}
+
+/// A simulated electromagnetic clutch on an IO node's output, seen by a sensor on an input:
+/// it reaches the state its output asks for `switch` after the output changed (never, when
+/// stuck).
+#[derive(Debug, Clone)]
+struct SimClutch {
+    wiring: SimClutchWiring,
+    engaged: bool,
+    target: bool,
+    changed_at: Duration,
+    stuck: bool,
+}
+
+/// How a simulated clutch is wired to its IO node (see [`SimBus::add_io_node_with_clutch`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimClutchWiring {
+    /// Output channel switching it.
+    pub output: u8,
+    /// True when an "on" output releases it.
+    pub on_releases: bool,
+    /// Input channel of its sensor.
+    pub input: u8,
+    /// True when the sensor reads low while engaged.
+    pub sense_active_low: bool,
+    /// Time from the output switching to the clutch being there.
+    pub switch: Duration,
+}
+
+impl SimClutch {
+    fn advance(&mut self, now: Duration) {
+        if !self.stuck && now.saturating_sub(self.changed_at) >= self.wiring.switch {
+            self.engaged = self.target;
+        }
+    }
 }
 
 /// Frames delivered to one host endpoint: (delivery time, frame), in order.
@@ -249,7 +286,29 @@ impl Inner {
             Ok(Message::Reply { .. }) => {}
             Err(_) => {
                 if let Some(node) = self.io_nodes.get_mut(&frame.id()) {
-                    if let Some((channel, on)) = parse_io_request(&frame) {
+                    if let Some(channel) = parse_io_read(&frame) {
+                        if !node.silent {
+                            let level = match node.clutch.as_mut() {
+                                Some(c) if c.wiring.input == channel => {
+                                    c.advance(end);
+                                    c.engaged != c.wiring.sense_active_low
+                                }
+                                _ => false,
+                            };
+                            let reply = io_input_reply_frame(frame.id(), channel, level);
+                            self.enqueue(ready, Source::Node(reply.id()), reply);
+                        }
+                    } else if let Some((channel, on)) = parse_io_request(&frame) {
+                        if let Some(c) = node.clutch.as_mut() {
+                            if c.wiring.output == channel && !node.silent {
+                                c.advance(end);
+                                let target = on != c.wiring.on_releases;
+                                if target != c.target {
+                                    c.target = target;
+                                    c.changed_at = end;
+                                }
+                            }
+                        }
                         if !node.silent {
                             if let Some(o) = node.outputs.get_mut(usize::from(channel)) {
                                 *o = on;
@@ -359,6 +418,53 @@ impl SimBus {
         g.io_nodes
             .get(&request_id)
             .and_then(|n| n.outputs.get(usize::from(channel)).copied())
+    }
+
+    /// Puts an IO node at `request_id` on the bus with a clutch on one output and its sensor on
+    /// an input (released at first).
+    pub fn add_io_node_with_clutch(&self, request_id: u16, wiring: SimClutchWiring) {
+        let now = self.lock().clock.now();
+        self.lock().io_nodes.insert(
+            request_id,
+            SimIoNode {
+                clutch: Some(SimClutch {
+                    wiring,
+                    engaged: false,
+                    target: false,
+                    changed_at: now,
+                    stuck: false,
+                }),
+                ..SimIoNode::default()
+            },
+        );
+    }
+
+    /// Whether the clutch on the IO node at `request_id` is engaged now.
+    pub fn io_clutch_engaged(&self, request_id: u16) -> Option<bool> {
+        let mut g = self.lock();
+        g.catch_up();
+        let now = g.clock.now();
+        g.io_nodes.get_mut(&request_id).and_then(|n| {
+            n.clutch.as_mut().map(|c| {
+                c.advance(now);
+                c.engaged
+            })
+        })
+    }
+
+    /// Makes the clutch on the IO node at `request_id` stay where it is (or move again).
+    pub fn set_io_clutch_stuck(&self, request_id: u16, stuck: bool) {
+        let mut g = self.lock();
+        g.catch_up();
+        let now = g.clock.now();
+        if let Some(c) = g
+            .io_nodes
+            .get_mut(&request_id)
+            .and_then(|n| n.clutch.as_mut())
+        {
+            c.advance(now);
+            c.stuck = stuck;
+        }
     }
 
     /// Makes the IO node at `request_id` stop (or resume) answering.
