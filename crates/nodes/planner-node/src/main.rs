@@ -49,7 +49,35 @@ struct Args {
 const HOLDING: u32 = pbt_msgs::fault::ESTOP
     | pbt_msgs::fault::ENCODER
     | pbt_msgs::fault::PAIR_MISMATCH
-    | pbt_msgs::fault::DRIVER;
+    | pbt_msgs::fault::DRIVER
+    | pbt_msgs::fault::CLUTCH;
+
+/// After a hold, a trajectory whose setpoint is further than this from the measured state
+/// resumes from the measured state instead (no step) `[rad]`.
+const RESUME_TOLERANCE_RAD: f64 = 0.005;
+
+/// The rest of `seg` after `t_ns`, re-planned to start at rest at `q` (where the arm held) and
+/// end as `seg` does; at least as long as what was left, and long enough for `vmax`/`amax`.
+fn resume_from(
+    seg: &TrajectorySegment,
+    t_ns: u64,
+    q: &[f64],
+    vmax: f64,
+    amax: f64,
+) -> TrajectorySegment {
+    let n = usize::from(seg.n_joints).min(MAX_JOINTS).min(q.len());
+    let mut r = *seg;
+    let gap = (0..n)
+        .map(|j| (seg.q_end[j] - q[j]).abs())
+        .fold(0.0, f64::max);
+    let left = seg.duration_ns.saturating_sub(t_ns) as f64 * 1e-9;
+    let need = pbt_planning::rest_to_rest_duration(gap, vmax, amax);
+    r.duration_ns = (left.max(need).max(0.05) * 1e9) as u64;
+    r.q_start[..n].copy_from_slice(&q[..n]);
+    r.qd_start = [0.0; MAX_JOINTS];
+    r.qdd_start = [0.0; MAX_JOINTS];
+    r
+}
 
 fn main() -> std::process::ExitCode {
     match run(Args::parse()) {
@@ -111,6 +139,15 @@ fn run(args: Args) -> Result<()> {
     let mut pending: BTreeMap<u64, Vec<TrajectorySegment>> = BTreeMap::new();
     let mut active: Option<Active> = None;
     let mut hold: Option<(Vec<f64>, ModeString)> = None;
+    let mut was_holding = false;
+    // Speed and acceleration for a resumed segment: the slowest joint's limit.
+    let resume_vmax = spec
+        .units
+        .iter()
+        .map(|u| u.phi_rate_max.min(u.theta_rate_max))
+        .fold(f64::INFINITY, f64::min)
+        .min(2.0);
+    let resume_amax = 2.0 * resume_vmax;
     let mut next_id = (u64::from(std::process::id()) << 20) + 1;
     let period = Duration::from_secs_f64(1.0 / f64::from(args.rate_hz.max(1)));
     let period_ns = period.as_nanos() as u64;
@@ -179,6 +216,27 @@ fn run(args: Args) -> Result<()> {
         // Where the arm should be now.
         let mut setpoint: Option<(Vec<f64>, Vec<f64>, ModeString)> = None;
         let mut finished = None;
+        let released = was_holding && none_holding;
+        was_holding = !none_holding;
+        if let (true, Some(a)) = (released, active.as_mut()) {
+            let seg = a.segments[a.index];
+            let (q, _, _) = motion(&seg).eval(a.t_ns as f64 * 1e-9);
+            let gap = q.iter().zip(&q_meas).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let seg_modes = ModeString::from_bits(seg.modes, n_units).unwrap_or(modes_meas);
+            if gap > RESUME_TOLERANCE_RAD && seg_modes == modes_meas {
+                a.segments[a.index] = resume_from(&seg, a.t_ns, &q_meas, resume_vmax, resume_amax);
+                a.t_ns = 0;
+                event(
+                    pbt_msgs::CODE_TRAJECTORY_STARTED,
+                    a.id,
+                    &format!(
+                        "trajectory {} resumes from the measured state ({:.1} mrad from where it paused)",
+                        a.id,
+                        gap * 1e3
+                    ),
+                );
+            }
+        }
         if let Some(a) = active.as_mut() {
             let seg = a.segments[a.index];
             let seg_modes = ModeString::from_bits(seg.modes, n_units).unwrap_or(modes_meas);

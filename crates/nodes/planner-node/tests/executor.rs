@@ -212,3 +212,39 @@ fn the_trajectory_clock_stops_while_a_module_is_e_stopped() {
     assert_eq!(e.expect("an outcome").code, CODE_TRAJECTORY_DONE);
     rig.finish();
 }
+
+#[test]
+fn after_an_e_stop_the_move_resumes_from_the_measured_state() {
+    let rig = Rig::start("exec-resume", 30.0);
+    rig.wait_for_planner();
+    rig.send_move(11, 0.5, 0.8);
+    // Free for 100 ms (half the move): the module follows its commands.
+    let (_, seen) = rig.run(11, Duration::from_millis(100), 0, |c| c.unwrap_or(0.5));
+    let last = *seen.last().expect("commands");
+    assert!(last > 0.55 && last < 0.79, "mid-move: {last}");
+    // E-stop: the module holds 0.05 rad short of its last command.
+    let held = last - 0.05;
+    let _ = rig.run(11, Duration::from_millis(300), fault::ESTOP, |_| held);
+    // After the reset the module stays where it held until a command starts there: the
+    // executor must resume from the measured state (a step back to the paused setpoint would
+    // never be followed, and the move would not finish in time).
+    let mut following = false;
+    let (e, seen) = rig.run(11, Duration::from_secs(5), 0, |c| match c {
+        Some(c) if following || (c - held).abs() < 0.01 => {
+            following = true;
+            c
+        }
+        _ => held,
+    });
+    assert!(
+        seen.iter().any(|c| (c - held).abs() < 0.01),
+        "no command near the held θ {held}: {:?}",
+        &seen[..seen.len().min(10)]
+    );
+    assert_eq!(
+        e.map(|e| e.code),
+        Some(CODE_TRAJECTORY_DONE),
+        "the resumed move completes"
+    );
+    rig.finish();
+}
