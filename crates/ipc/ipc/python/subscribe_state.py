@@ -21,12 +21,15 @@ Each sample is printed as one JSON line. Three things must match the Rust side e
    mismatch (for instance after the Rust side bumped the message version) makes iceoryx2 refuse
    the connection instead of handing out garbage.
 3. The domain: every shared-memory file of an arm starts with `iox2_pbt_<arm>_`
-   (`pbt_msgs::Namespace::domain`), so the iceoryx2 config must use that prefix.
+   (`pbt_msgs::Namespace::domain`), so the iceoryx2 config must use that prefix, and the arm's
+   node and service files live in its private root `/tmp/pbt-<uid>/<arm>/` (`$PBT_IPC_ROOT/<arm>/`
+   when set; `pbt_ipc::arm_root`), so the config must use that root too.
 """
 
 import argparse
 import ctypes
 import json
+import os
 import sys
 import time
 
@@ -115,10 +118,23 @@ assert ctypes.sizeof(ModuleState) == MODULE_STATE_SIZE, ctypes.sizeof(ModuleStat
 assert ctypes.alignment(ModuleState) == 8
 
 
+def arm_root(arm: str) -> str:
+    """The arm's private iceoryx2 root, as `pbt_ipc::arm_root` makes it (0700, ours)."""
+    base = os.environ.get("PBT_IPC_ROOT") or f"/tmp/pbt-{os.geteuid()}"
+    root = os.path.join(base, arm)
+    for d in (base, root):
+        os.makedirs(d, mode=0o700, exist_ok=True)
+        st = os.lstat(d)
+        if st.st_uid != os.geteuid() or st.st_mode & 0o077:
+            sys.exit(f"unsafe iceoryx2 root {d}: owner {st.st_uid}, mode {st.st_mode & 0o7777:04o}")
+    return root + "/"
+
+
 def arm_config(arm: str):
-    """The iceoryx2 config of an arm: defaults with the arm's domain prefix."""
+    """The iceoryx2 config of an arm: defaults with the arm's domain prefix and private root."""
     config = iox2.config.default()
     config.global_cfg.prefix = iox2.FileName.new(f"iox2_pbt_{arm}_")
+    config.global_cfg.root_path = iox2.Path.new(arm_root(arm))
     return config
 
 

@@ -35,6 +35,28 @@ pub enum NodeError {
         #[source]
         cause: Iox2Error,
     },
+    /// The arm's private iceoryx2 root cannot be made safe (not ours, open to others, a link).
+    #[error("arm {arm}: unsafe iceoryx2 root {}: {why}", path.display())]
+    UnsafeRoot {
+        /// The arm name.
+        arm: String,
+        /// The folder.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// The arm's shared management segment belongs to another user.
+    #[error("arm {arm}: {} belongs to uid {owner}, not to you (uid {euid}): another user's arm of the same name? Pick another --namespace", path.display())]
+    ForeignSegment {
+        /// The arm name.
+        arm: String,
+        /// The segment.
+        path: std::path::PathBuf,
+        /// Its owner.
+        owner: u32,
+        /// This process's effective uid.
+        euid: u32,
+    },
     /// The node list of the arm could not be read.
     #[error("cannot list the nodes of arm {arm}")]
     List {

@@ -30,7 +30,8 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
-//! Files of an arm live in `/dev/shm` and `/tmp/iceoryx2`, every one starting with
+//! Files of an arm live in `/dev/shm` and in the arm's private root `/tmp/pbt-<uid>/<arm>/`
+//! (0700; `$PBT_IPC_ROOT/<arm>/` when set), every one starting with
 //! [`pbt_msgs::Namespace::domain`]; they disappear when the arm's last node leaves.
 #![deny(missing_docs)]
 
@@ -56,8 +57,8 @@ pub use error::{
 pub use health::process_alive;
 pub use health::{HeartbeatMonitor, Liveness};
 pub use node::{
-    cleanup_dead_nodes, domain_config, init_logging, list_nodes, CleanupReport, Node, NodeInfo,
-    NodeLife, NodeOptions,
+    arm_root, cleanup_dead_nodes, domain_config, init_logging, list_nodes, CleanupReport, Node,
+    NodeInfo, NodeLife, NodeOptions,
 };
 pub use pubsub::{Publisher, Received, SendReport, SeqStatus, Subscriber, SubscriberStats};
 pub use rpc::{Client, IncomingRequest, PendingReply, Reply, Server};

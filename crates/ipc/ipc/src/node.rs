@@ -15,8 +15,9 @@ use pbt_msgs::Namespace;
 use crate::error::NodeError;
 
 /// The iceoryx2 config of an arm: defaults, with the arm's domain as file prefix
-/// ([`Namespace::domain`]). Passing it explicitly everywhere also keeps iceoryx2 from looking for
-/// a config file (and from warning "No config file was loaded").
+/// ([`Namespace::domain`]) and its private root folder ([`arm_root`], created 0700 and checked).
+/// Passing it explicitly everywhere also keeps iceoryx2 from looking for a config file (and from
+/// warning "No config file was loaded").
 pub fn domain_config(ns: &Namespace) -> Result<Config, NodeError> {
     init_logging();
     let mut config = Config::default();
@@ -25,8 +26,114 @@ pub fn domain_config(ns: &Namespace) -> Result<Config, NodeError> {
         arm: ns.arm().to_string(),
         prefix: prefix.clone(),
     })?;
+    let root = arm_root(ns);
+    private_dir(ns, &root)?;
+    let mut text = root.display().to_string();
+    if !text.ends_with('/') {
+        text.push('/');
+    }
+    let path =
+        iceoryx2::prelude::Path::new(text.as_bytes()).map_err(|_| NodeError::UnsafeRoot {
+            arm: ns.arm().to_string(),
+            path: root.clone(),
+            why: "not a path iceoryx2 accepts (too long?)".into(),
+        })?;
+    config.global.set_root_path(&path);
     ensure_global_config(&config);
     Ok(config)
+}
+
+/// The arm's private iceoryx2 root folder (node and service files):
+/// `$PBT_IPC_ROOT/<arm>/`, by default `/tmp/pbt-<uid>/<arm>/`. Every process of an arm (and the
+/// Python example) derives the same folder from the arm's name.
+#[allow(unsafe_code)]
+pub fn arm_root(ns: &Namespace) -> std::path::PathBuf {
+    let base = match std::env::var_os("PBT_IPC_ROOT") {
+        Some(p) if !p.is_empty() => std::path::PathBuf::from(p),
+        // SAFETY: geteuid has no preconditions.
+        _ => std::path::PathBuf::from(format!("/tmp/pbt-{}", unsafe { libc::geteuid() })),
+    };
+    base.join(ns.arm())
+}
+
+/// Creates `dir` (and its parent) 0700 if missing; refuses a folder (or parent) that is a
+/// symbolic link, not owned by this user, or open to group or others.
+#[allow(unsafe_code)]
+fn private_dir(ns: &Namespace, dir: &std::path::Path) -> Result<(), NodeError> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+    // SAFETY: geteuid has no preconditions.
+    let euid = unsafe { libc::geteuid() };
+    let bad = |path: &std::path::Path, why: String| NodeError::UnsafeRoot {
+        arm: ns.arm().to_string(),
+        path: path.to_path_buf(),
+        why,
+    };
+    let parent = dir.parent().unwrap_or(dir);
+    for d in [parent, dir] {
+        match std::fs::DirBuilder::new().mode(0o700).create(d) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+            Err(e) => return Err(bad(d, format!("cannot create it: {e}"))),
+        }
+        let md = std::fs::symlink_metadata(d).map_err(|e| bad(d, e.to_string()))?;
+        if md.file_type().is_symlink() || !md.is_dir() {
+            return Err(bad(d, "not a plain folder (a symbolic link?)".into()));
+        }
+        if md.uid() != euid {
+            return Err(bad(
+                d,
+                format!("owned by uid {}, not by you (uid {euid})", md.uid()),
+            ));
+        }
+        if md.mode() & 0o077 != 0 {
+            return Err(bad(
+                d,
+                format!(
+                    "mode {:04o}: open to group or others (want 0700)",
+                    md.mode() & 0o7777
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// iceoryx2 creates the domain's node counter (`/dev/shm/<prefix>…global_mgmt`) readable and
+/// writable by everyone; make it ours alone, and refuse one that another user made.
+#[allow(unsafe_code)]
+fn restrict_management_segment(ns: &Namespace, config: &Config) -> Result<(), NodeError> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
+    let suffix =
+        String::from_utf8_lossy(config.global.node.global_mgmt_suffix.as_bytes()).into_owned();
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return Ok(());
+    };
+    // SAFETY: geteuid has no preconditions.
+    let euid = unsafe { libc::geteuid() };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let name = name.to_string_lossy();
+        if !(name.starts_with(&prefix) && name.ends_with(&suffix)) {
+            continue;
+        }
+        let path = e.path();
+        let Ok(md) = std::fs::symlink_metadata(&path) else {
+            continue;
+        };
+        if md.uid() != euid {
+            return Err(NodeError::ForeignSegment {
+                arm: ns.arm().to_string(),
+                path,
+                owner: md.uid(),
+                euid,
+            });
+        }
+        if md.mode() & 0o077 != 0 {
+            let _ = std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600));
+        }
+    }
+    Ok(())
 }
 
 /// Sets iceoryx2's log level once per process: `IOX2_LOG_LEVEL` if set, otherwise `warn`
@@ -320,6 +427,7 @@ impl Node {
                 }
             }
         };
+        restrict_management_segment(ns, &config)?;
         let node = Self {
             inner,
             ns: ns.clone(),

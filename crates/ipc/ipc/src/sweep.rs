@@ -261,18 +261,23 @@ pub(crate) fn release_domain_if_unused(config: &Config) {
             let _ = std::fs::remove_file(entry.path());
         }
     }
+    // The arm's private root, if iceoryx2 left only empty folders in it.
+    let root = PathBuf::from(text(config.global.root_path().as_bytes()));
+    if let Ok(entries) = std::fs::read_dir(&root) {
+        for e in entries.flatten() {
+            let _ = std::fs::remove_dir(e.path());
+        }
+    }
+    let _ = std::fs::remove_dir(&root);
 }
 
-/// Every file of an arm's namespace in shared memory and under iceoryx2's root folder
-/// (`/dev/shm/iox2_pbt_<arm>_…`, `/tmp/iceoryx2/**/iox2_pbt_<arm>_…`), searched recursively
+/// Every file of an arm's namespace in shared memory and under its private iceoryx2 root
+/// (`/dev/shm/iox2_pbt_<arm>_…`, `/tmp/pbt-<uid>/<arm>/**/iox2_pbt_<arm>_…`), searched recursively
 /// (iceoryx2 keeps node files in one folder per node), sorted. Empty once the arm's last node
 /// has left: the launcher's "shared memory: clean" and the tests' leak checks read this.
 pub fn namespace_files(ns: &pbt_msgs::Namespace) -> Vec<PathBuf> {
     let prefix = ns.domain();
-    let root = match crate::domain_config(ns) {
-        Ok(config) => PathBuf::from(text(config.global.root_path().as_bytes())),
-        Err(_) => PathBuf::from("/tmp/iceoryx2"),
-    };
+    let root = crate::node::arm_root(ns);
     let mut found = Vec::new();
     for dir in [Path::new(SHM_DIR), root.as_path()] {
         walk_prefixed(dir, &prefix, &mut found);

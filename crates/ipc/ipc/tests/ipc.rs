@@ -594,3 +594,83 @@ fn ports_outliving_their_node_still_leave_the_arm_clean() {
     p.success();
     assert_no_files(&arm);
 }
+
+#[test]
+fn each_arm_has_a_private_root_and_a_private_node_counter() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let arm = unique_arm("private");
+    let ns = pbt_msgs::Namespace::new(&arm).unwrap();
+    let node = pbt_ipc::Node::new(&ns, "private-test").unwrap();
+    let _p = node.publisher(&ns.module_state(1).unwrap()).unwrap();
+    // Our effective uid: the owner of what this process creates.
+    let probe = std::env::temp_dir().join(format!("pbt-uid-{}", std::process::id()));
+    std::fs::write(&probe, b"").unwrap();
+    let euid = std::fs::metadata(&probe).unwrap().uid();
+    let _ = std::fs::remove_file(&probe);
+    let root = pbt_ipc::arm_root(&ns);
+    for d in [root.parent().unwrap(), root.as_path()] {
+        let md = std::fs::metadata(d).unwrap();
+        assert_eq!(
+            (md.uid(), md.mode() & 0o777),
+            (euid, 0o700),
+            "{}",
+            d.display()
+        );
+    }
+    // The node and service files are in it, not in the shared /tmp/iceoryx2.
+    let files = arm_files(&arm);
+    assert!(files.iter().any(|f| f.starts_with(&root)), "{files:?}");
+    assert!(
+        !files.iter().any(|f| f.starts_with("/tmp/iceoryx2")),
+        "{files:?}"
+    );
+    // iceoryx2 makes the domain's node counter world-writable; pbt-ipc takes that back.
+    let counter: Vec<_> = files
+        .iter()
+        .filter(|f| f.to_string_lossy().ends_with(".global_mgmt"))
+        .collect();
+    assert_eq!(counter.len(), 1, "{files:?}");
+    let mode = std::fs::metadata(counter[0]).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600, "{}", counter[0].display());
+    drop(_p);
+    drop(node);
+    assert_no_files(&arm);
+    assert!(
+        !root.exists(),
+        "the empty root is removed with the arm's last node"
+    );
+}
+
+#[test]
+fn a_root_open_to_others_is_refused_with_its_path() {
+    use std::os::unix::fs::PermissionsExt;
+    let base = std::env::temp_dir().join(format!("pbt-open-root-{}", std::process::id()));
+    std::fs::create_dir_all(&base).unwrap();
+    std::fs::set_permissions(&base, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let out = std::process::Command::new(common::pbt_command())
+        .args(["topics", "--namespace", "openroot"])
+        .env("PBT_IPC_ROOT", &base)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("unsafe iceoryx2 root")
+            && err.contains(&base.display().to_string())
+            && err.contains("0777"),
+        "{err}"
+    );
+    // Made private, the same root is used.
+    std::fs::set_permissions(&base, std::fs::Permissions::from_mode(0o700)).unwrap();
+    let out = std::process::Command::new(common::pbt_command())
+        .args(["topics", "--namespace", "openroot"])
+        .env("PBT_IPC_ROOT", &base)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&base);
+}

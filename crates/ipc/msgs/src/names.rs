@@ -102,7 +102,7 @@ impl Namespace {
     }
 
     /// The iceoryx2 domain (file prefix) of the arm, `iox2_pbt_<arm>_`: every file under
-    /// `/dev/shm` and `/tmp/iceoryx2` of this arm starts with it. Another language must set the
+    /// `/dev/shm` and in the arm's iceoryx2 root (`/tmp/pbt-<uid>/<arm>/`) starts with it. Another language must set the
     /// same prefix in its iceoryx2 config (`config.global.prefix`) to see the arm.
     pub fn domain(&self) -> String {
         format!("iox2_pbt_{}_", self.arm)
