@@ -483,10 +483,18 @@ fn a_hung_process_gets_sigterm_first_then_sigkill_and_is_restarted() {
     assert!(ended.contains("SIGKILL"), "{ended}");
     l.wait_for("restarted kinematics");
     assert!(alive(d2), "driver-2 kept running through both");
+    // A hang-up (the terminal went away) stops the arm in order, like Ctrl-C: the drivers end
+    // their loops themselves (exit code 0) instead of dying with the launcher.
     let _ = std::process::Command::new("kill")
-        .args(["-INT", &l.child.id().to_string()])
+        .args(["-HUP", &l.child.id().to_string()])
         .status();
     let (_, out) = l.finish();
+    assert!(out.contains("signal received, shutting down"), "{out}");
+    let stopped = out
+        .lines()
+        .find(|r| r.contains("stopped driver-2"))
+        .unwrap_or_else(|| panic!("{out}"));
+    assert!(stopped.contains("exit code 0"), "{stopped}");
     assert!(out.contains("shared memory: clean"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
