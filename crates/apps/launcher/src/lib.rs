@@ -68,6 +68,8 @@ struct Managed {
     module: Option<usize>,
     /// The module's newest state showed the e-stop: a restart keeps it latched.
     estopped: bool,
+    /// The module's newest state `(φ, θ, bending)`: a restarted host resumes there.
+    last_state: Option<(f64, f64, bool)>,
 }
 
 /// A running launch.

@@ -81,6 +81,7 @@ impl Launch {
                     starting: None,
                     stopping: None,
                     estopped: false,
+                    last_state: None,
                 })
                 .collect(),
             states,

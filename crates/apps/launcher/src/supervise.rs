@@ -123,7 +123,7 @@ impl crate::Launch {
     /// due restarts. Never waits for a single process.
     pub fn supervise(&mut self) -> Result<(), LaunchError> {
         self.monitor.poll()?;
-        self.watch_estops();
+        self.watch_modules();
         for i in 0..self.procs.len() {
             self.check_ready(i);
             self.check_hung(i);
@@ -133,13 +133,19 @@ impl crate::Launch {
         Ok(())
     }
 
-    /// Remembers which modules show the e-stop, so that a restarted driver host keeps it.
-    fn watch_estops(&mut self) {
+    /// Remembers each module's newest state: a restarted driver host keeps its e-stop latch and
+    /// resumes where the module was (the kinematics process may be restarting too).
+    fn watch_modules(&mut self) {
         for (k, sub) in &self.states {
             if let Ok(Some(s)) = sub.latest() {
                 let latched = s.fault_flags & pbt_msgs::fault::ESTOP != 0;
+                let at = (s.phi_rad, s.theta_rad, s.mode == pbt_msgs::MODE_BENDING);
+                let finite = at.0.is_finite() && at.1.is_finite();
                 for p in self.procs.iter_mut().filter(|p| p.module == Some(*k)) {
                     p.estopped = latched;
+                    if finite {
+                        p.last_state = Some(at);
+                    }
                 }
             }
         }
@@ -307,6 +313,14 @@ impl crate::Launch {
         p.spec.args.retain(|a| a != "--start-estopped");
         if p.estopped {
             p.spec.args.push("--start-estopped".into());
+        }
+        if let Some(k) = p.spec.args.iter().position(|a| a == "--resume-from") {
+            p.spec.args.drain(k..(k + 2).min(p.spec.args.len()));
+        }
+        if let Some((phi, theta, bending)) = p.last_state {
+            let mode = if bending { "B" } else { "P" };
+            p.spec.args.push("--resume-from".into());
+            p.spec.args.push(format!("{phi:.17},{theta:.17},{mode}"));
         }
         let estopped = p.estopped;
         match self.start_one(i) {

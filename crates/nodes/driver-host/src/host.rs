@@ -60,6 +60,10 @@ pub struct HostOptions {
     /// Start with the e-stop latched (a restart of a host whose module was e-stopped: the
     /// latch survives the restart until a reset). By default, `false`.
     pub start_estopped: bool,
+    /// Resume at `(φ, θ, mode)`, the module's last state as its supervisor saw it (a restart);
+    /// otherwise from the kinematics process's newest sample when the arm runs. By default,
+    /// `None`.
+    pub resume_from: Option<(f64, f64, Mode)>,
 }
 
 impl HostOptions {
@@ -79,6 +83,7 @@ impl HostOptions {
             swap_plugins: Vec::new(),
             record_lateness: false,
             start_estopped: false,
+            resume_from: None,
             verbose: true,
             rt_priority: None,
         }
@@ -694,12 +699,16 @@ fn resume_handover(
         return None;
     }
     let (jp, jt) = (arm.phi_index(k - 1), arm.theta_index(k - 1));
-    let (phi, theta) = (kin.q[jp], kin.q[jt]);
     let mode = if kin.modes >> (k - 1) & 1 == 1 {
         Mode::Bending
     } else {
         Mode::Prismatic
     };
+    Some(handover_at(p, kin.q[jp], kin.q[jt], mode))
+}
+
+/// A hand-over that puts the module at `(φ, θ)` in `mode`, at rest, holding there.
+fn handover_at(p: &ModuleParams, phi: f64, theta: f64, mode: Mode) -> HandOver {
     let mut fb = Feedback {
         stamp_ns: pbt_msgs::monotonic_ns(),
         n_motors: p.n_motors() as u32,
@@ -723,14 +732,14 @@ fn resume_handover(
         commands.motors[i].position_rad = fb.motors[i].position_rad;
         commands.motors[i].mode = pbt_plugin_sdk::motor_mode::POSITION;
     }
-    Some(HandOver {
+    HandOver {
         feedback: fb,
         commands,
         mode: u32::from(mode == Mode::Bending),
         clutch: fb.clutch,
         cycle: 0,
         now_ns: fb.stamp_ns,
-    })
+    }
 }
 
 fn wake_ns(rate_hz: f64) -> u64 {
@@ -776,9 +785,19 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
     // A host restarted inside a running arm resumes where its module was: the kinematics
     // process still holds the arm's newest joint vector. Real hardware ignores the hand-over
     // (its encoders know); the simulator continues from it instead of from q0.
-    if let Some(h) = resume_handover(&node, &ns, &opts.arm, &params, k) {
+    // The supervisor's record of the module's last state wins: the kinematics process may
+    // itself have been restarted and hold an older joint vector.
+    let resume = match opts.resume_from {
+        Some((phi, theta, mode)) => {
+            Some((handover_at(&params, phi, theta, mode), "its last state"))
+        }
+        None => {
+            resume_handover(&node, &ns, &opts.arm, &params, k).map(|h| (h, "the arm's last state"))
+        }
+    };
+    if let Some((h, from)) = resume {
         if current.takeover(&h).is_ok() && opts.verbose {
-            eprintln!("pbt-driver-host[module {k}]: resuming from the arm's last state");
+            eprintln!("pbt-driver-host[module {k}]: resuming from {from}");
         }
     }
     current

@@ -50,6 +50,10 @@ struct RunArgs {
     /// Start with the e-stop latched (the launcher restarts an e-stopped module's host so).
     #[arg(long)]
     start_estopped: bool,
+    /// Resume at this state after a restart: `PHI,THETA,MODE` [rad, rad, P|B] (the launcher
+    /// passes the module's last state).
+    #[arg(long, value_parser = parse_resume, allow_hyphen_values = true)]
+    resume_from: Option<(f64, f64, pbt_model::Mode)>,
     /// Stop after this many seconds.
     #[arg(long)]
     duration_s: Option<f64>,
@@ -140,8 +144,29 @@ fn host(a: RunArgs) -> Result<()> {
     opts.watch = a.watch;
     opts.rt_priority = a.rt_priority;
     opts.start_estopped = a.start_estopped;
+    opts.resume_from = a.resume_from;
     opts.controller.watchdog = Duration::from_millis(a.watchdog_ms);
     opts.max_cycles = a.duration_s.map(|s| (s * a.rate_hz).ceil() as u64);
     pbt_driver_host::run(opts)?;
     Ok(())
+}
+
+/// `PHI,THETA,MODE`, e.g. `0.5,-1.2,B`.
+fn parse_resume(s: &str) -> Result<(f64, f64, pbt_model::Mode), String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [phi, theta, mode] = parts[..] else {
+        return Err(format!("{s:?}: give PHI,THETA,MODE, e.g. 0.5,-1.2,B"));
+    };
+    let num = |t: &str| {
+        t.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{t:?} is not a finite angle [rad]"))
+    };
+    let mode = match mode {
+        "P" | "p" => pbt_model::Mode::Prismatic,
+        "B" | "b" => pbt_model::Mode::Bending,
+        other => return Err(format!("mode {other:?}: P or B")),
+    };
+    Ok((num(phi)?, num(theta)?, mode))
 }
