@@ -448,3 +448,15 @@ fn a_driver_fault_latches_a_hold_until_reset() {
     });
     assert_eq!(s.fault_flags & fault::DRIVER, 0);
 }
+
+#[test]
+fn a_restarted_host_resumes_at_the_state_it_is_given() {
+    // The launcher passes the module's last state; the simulator continues from it, not q0.
+    let mut h = Host::start("resume_from", &["--resume-from", "0.3,1.1,P"]);
+    let s = h.latest();
+    assert!(
+        (s.phi_rad - 0.3).abs() < 1e-3 && (s.theta_rad - 1.1).abs() < 1e-3,
+        "{s:?}"
+    );
+    assert!(h.log().contains("resuming from its last state"), "{}", h.log());
+}
