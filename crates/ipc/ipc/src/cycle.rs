@@ -2,7 +2,7 @@
 
 use std::time::{Duration, Instant};
 
-use pbt_msgs::{jitter_bucket, FixedStr, Heartbeat, NodeRunState, JITTER_BUCKETS};
+use pbt_msgs::{jitter_bucket, monotonic_ns, FixedStr, Heartbeat, NodeRunState, JITTER_BUCKETS};
 
 use crate::error::{OpenError, RunError, SendError};
 use crate::node::Node;
@@ -15,8 +15,16 @@ pub struct CycleStats {
     pub period_ns: u64,
     /// Cycles run.
     pub cycles: u64,
-    /// Cycle slots skipped because a cycle ran past the next start.
+    /// Cycle slots skipped because a cycle ran past the next start; the sum of
+    /// [`CycleStats::missed_late_wakeup`] and [`CycleStats::missed_overrun`].
     pub missed_cycles: u64,
+    /// Missed slots that had already begun when the loop thread woke up, although the previous
+    /// cycle's work had ended in time: the thread was not running when its timer expired
+    /// (preemption, a stopped process, timer slack).
+    pub missed_late_wakeup: u64,
+    /// Missed slots that began while a cycle's work was running: the work ran past them (the
+    /// work alone took longer than the period, or a late start plus the work did).
+    pub missed_overrun: u64,
     /// Cycles whose work took longer than the period.
     pub overruns: u64,
     /// Sum of start lateness `[ns]`.
@@ -42,6 +50,8 @@ impl CycleStats {
             period_ns: duration_ns(period),
             cycles: 0,
             missed_cycles: 0,
+            missed_late_wakeup: 0,
+            missed_overrun: 0,
             overruns: 0,
             jitter_sum_ns: 0,
             jitter_max_ns: 0,
@@ -71,6 +81,14 @@ impl CycleStats {
         }
     }
 
+    /// Records slots skipped after a cycle, by cause (see [`CycleStats::missed_late_wakeup`]
+    /// and [`CycleStats::missed_overrun`]).
+    pub fn record_missed(&mut self, late_wakeup: u64, overrun: u64) {
+        self.missed_late_wakeup += late_wakeup;
+        self.missed_overrun += overrun;
+        self.missed_cycles += late_wakeup + overrun;
+    }
+
     /// Mean start lateness `[ns]`.
     pub fn jitter_mean_ns(&self) -> u64 {
         self.jitter_sum_ns.checked_div(self.cycles).unwrap_or(0)
@@ -94,6 +112,8 @@ impl CycleStats {
         hb.measured_period_ns = self.measured_period_ns();
         hb.cycles = self.cycles;
         hb.missed_cycles = self.missed_cycles;
+        hb.missed_late_wakeup = self.missed_late_wakeup;
+        hb.missed_overrun = self.missed_overrun;
         hb.overruns = self.overruns;
         hb.jitter_max_ns = self.jitter_max_ns;
         hb.jitter_mean_ns = self.jitter_mean_ns();
@@ -105,6 +125,31 @@ impl CycleStats {
 
 fn duration_ns(d: Duration) -> u64 {
     u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+}
+
+/// What follows cycle `index` of a loop of `period_ns` whose thread woke up at `woke_ns` and
+/// whose work ended at `end_ns` (both since the start of slot 0): the next slot (strictly after
+/// `end_ns`, no catch-up bursts) and the skipped slots in between, split into those that had
+/// begun by the wake-up and those that began during the work.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct NextSlot {
+    index: u64,
+    late_wakeup: u64,
+    overrun: u64,
+}
+
+impl NextSlot {
+    fn after(index: u64, woke_ns: u64, end_ns: u64, period_ns: u64) -> Self {
+        let next = (index + 1).max(end_ns / period_ns + 1);
+        let missed = next - index - 1;
+        // Slot j begins at j·period: index+1 ..= woke/period had begun when the thread woke.
+        let late_wakeup = (woke_ns / period_ns).saturating_sub(index).min(missed);
+        NextSlot {
+            index: next,
+            late_wakeup,
+            overrun: missed - late_wakeup,
+        }
+    }
 }
 
 /// Publishes a node's [`Heartbeat`] on the arm's heartbeat topic. The cycle loop does it for
@@ -119,10 +164,14 @@ pub struct HeartbeatSender {
 
 impl HeartbeatSender {
     /// Sends one heartbeat with `state` and `stats`.
+    ///
+    /// The real-time fields are those of the calling thread and of the process's last
+    /// [`try_fifo`](crate::realtime::try_fifo) (see [`crate::realtime::fill`]).
     pub fn send(&mut self, state: NodeRunState, stats: &CycleStats) -> Result<(), SendError> {
         let (name, pid, uptime) = (self.name, self.pid, duration_ns(self.started.elapsed()));
         self.publisher.publish_with(|hb| {
             stats.fill(hb);
+            crate::realtime::fill(hb);
             hb.node_name = name;
             hb.pid = pid;
             hb.state = state as u8;
@@ -161,6 +210,21 @@ pub struct CycleSummary {
     pub stats: CycleStats,
 }
 
+/// How [`Node::run_cycle`] sleeps until the next slot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SleepMode {
+    /// To the slot's absolute time: [`Node::sleep_until_ns`]
+    /// (`clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`), which resumes after a signal other
+    /// than SIGINT/SIGTERM.
+    #[default]
+    Absolute,
+    /// The remainder to the slot, through [`Node::wait`] (iceoryx2's `Node::wait`): the loop as
+    /// it was before [`SleepMode::Absolute`], kept to compare the two in benchmarks. iceoryx2
+    /// ends the wait on any interrupted sleep, so any signal caught by its handler (SIGCONT
+    /// after a stop, SIGUSR1, …) ends the loop as a [`StopReason::Signal`].
+    Relative,
+}
+
 /// Settings of [`Node::run_cycle`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CycleOptions {
@@ -170,6 +234,13 @@ pub struct CycleOptions {
     pub heartbeat_every: Duration,
     /// Stop after this many cycles. By default, this is `None` (run until told).
     pub max_cycles: Option<u64>,
+    /// How to sleep until a slot. By default, this is [`SleepMode::Absolute`].
+    pub sleep: SleepMode,
+    /// Set the loop thread's timer slack to the minimum (1 ns) when the loop starts
+    /// ([`crate::realtime::set_min_timer_slack`]); the kernel's default of 50 µs delays every
+    /// wake-up by up to that much. The setting stays with the thread after the loop. By default,
+    /// this is `true`.
+    pub min_timer_slack: bool,
 }
 
 impl CycleOptions {
@@ -179,6 +250,8 @@ impl CycleOptions {
             period,
             heartbeat_every: Duration::from_millis(100),
             max_cycles: None,
+            sleep: SleepMode::Absolute,
+            min_timer_slack: true,
         }
     }
 }
@@ -214,7 +287,14 @@ impl Node {
     /// statistics (the last one in state `Stopping`).
     ///
     /// A cycle that runs past the next slot counts as an overrun; the slots it ran over are
-    /// missed cycles, and the loop resumes at the next future slot (no catch-up bursts).
+    /// missed cycles, and the loop resumes at the next future slot (no catch-up bursts). Missed
+    /// slots are counted by cause: those that had begun before the thread woke up
+    /// ([`CycleStats::missed_late_wakeup`]) and those that began during the work
+    /// ([`CycleStats::missed_overrun`]).
+    ///
+    /// The loop sleeps to each slot's absolute `CLOCK_MONOTONIC` time (see [`SleepMode`]) with
+    /// the thread's timer slack at 1 ns (see [`CycleOptions::min_timer_slack`]); slot k is due
+    /// at the first slot's time + k · period, so lateness never accumulates.
     pub fn run_cycle<F, E>(&self, opts: &CycleOptions, mut f: F) -> Result<CycleSummary, RunError>
     where
         F: FnMut(&mut Cycle<'_>) -> Result<Flow, E>,
@@ -222,30 +302,38 @@ impl Node {
     {
         let period = opts.period.max(Duration::from_nanos(1));
         let period_ns = duration_ns(period);
+        if opts.min_timer_slack {
+            // Cannot fail on Linux (any value is valid); a refusal only keeps the default slack.
+            let _ = crate::realtime::set_min_timer_slack();
+        }
         let mut hb = self.heartbeat_sender()?;
         let mut stats = CycleStats::new(period);
         hb.send(NodeRunState::Starting, &stats)?;
-        let t0 = Instant::now();
-        let t0_ns = pbt_msgs::monotonic_ns();
-        let mut next_hb = t0;
+        let heartbeat_every_ns = duration_ns(opts.heartbeat_every);
+        let t0_ns = monotonic_ns();
+        let mut next_hb_ns = t0_ns;
         let mut missed_since_hb = 0u64;
         let mut index = 0u64;
         let reason = loop {
             if opts.max_cycles.is_some_and(|m| stats.cycles >= m) {
                 break StopReason::MaxCycles;
             }
-            let slot = t0 + Duration::from_nanos(period_ns.saturating_mul(index));
-            let now = Instant::now();
-            let awake = self.wait(slot.saturating_duration_since(now));
+            let slot_ns = t0_ns.saturating_add(period_ns.saturating_mul(index));
+            let awake = match opts.sleep {
+                SleepMode::Absolute => self.sleep_until_ns(slot_ns),
+                SleepMode::Relative => {
+                    self.wait(Duration::from_nanos(slot_ns.saturating_sub(monotonic_ns())))
+                }
+            };
             if !awake {
                 break StopReason::Signal;
             }
-            let start = Instant::now();
-            let lateness_ns = duration_ns(start.saturating_duration_since(slot));
+            let start_ns = monotonic_ns();
+            let lateness_ns = start_ns.saturating_sub(slot_ns);
             let mut cycle = Cycle {
                 node: self,
                 index,
-                scheduled_ns: t0_ns + period_ns.saturating_mul(index),
+                scheduled_ns: slot_ns,
                 lateness_ns,
                 stats: &stats,
             };
@@ -254,20 +342,19 @@ impl Node {
                 cycle: index,
                 source: e.into(),
             })?;
-            let end = Instant::now();
-            stats.record(
-                t0_ns + duration_ns(start - t0),
-                lateness_ns,
-                duration_ns(end - start),
-            );
+            let end_ns = monotonic_ns().max(start_ns);
+            stats.record(start_ns, lateness_ns, end_ns - start_ns);
             // Next slot strictly in the future; the ones jumped over are missed.
-            let elapsed_slots = duration_ns(end - t0) / period_ns;
-            let next_index = (index + 1).max(elapsed_slots + 1);
-            let missed = next_index - index - 1;
-            stats.missed_cycles += missed;
-            missed_since_hb += missed;
-            index = next_index;
-            if end >= next_hb {
+            let next = NextSlot::after(
+                index,
+                start_ns.saturating_sub(t0_ns),
+                end_ns.saturating_sub(t0_ns),
+                period_ns,
+            );
+            stats.record_missed(next.late_wakeup, next.overrun);
+            missed_since_hb += next.late_wakeup + next.overrun;
+            index = next.index;
+            if end_ns >= next_hb_ns {
                 let state = if missed_since_hb > 0 {
                     NodeRunState::Degraded
                 } else {
@@ -275,7 +362,7 @@ impl Node {
                 };
                 hb.send(state, &stats)?;
                 missed_since_hb = 0;
-                next_hb = end + opts.heartbeat_every;
+                next_hb_ns = end_ns.saturating_add(heartbeat_every_ns);
             }
             if flow == Flow::Stop {
                 break StopReason::Requested;
@@ -301,9 +388,80 @@ mod tests {
         assert_eq!(s.jitter_mean_ns(), 1_750);
         assert_eq!(s.measured_period_ns(), 1_000_000);
         assert_eq!(s.jitter_hist[0] + s.jitter_hist[2], 2);
+        s.record_missed(2, 3);
         let mut hb = Heartbeat::default();
         s.fill(&mut hb);
         assert_eq!(hb.overruns, 1);
         assert_eq!(hb.exec_max_ns, 2_000_000);
+        assert_eq!(
+            (hb.missed_cycles, hb.missed_late_wakeup, hb.missed_overrun),
+            (5, 2, 3)
+        );
+    }
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn a_cycle_in_time_misses_nothing() {
+        // Woke 30 µs late, worked 200 µs: the next slot is the following one.
+        let n = NextSlot::after(4, 4 * MS + 30_000, 4 * MS + 230_000, MS);
+        assert_eq!(
+            n,
+            NextSlot {
+                index: 5,
+                late_wakeup: 0,
+                overrun: 0
+            }
+        );
+    }
+
+    #[test]
+    fn slots_begun_before_the_wake_up_are_late_wake_ups() {
+        // Slot 4 due at 4 ms, the thread woke at 7.2 ms (slots 5, 6, 7 had begun), worked
+        // 0.1 ms: run as slot 4, next is 8, three missed by the wake-up.
+        let n = NextSlot::after(4, 7 * MS + 200_000, 7 * MS + 300_000, MS);
+        assert_eq!(
+            n,
+            NextSlot {
+                index: 8,
+                late_wakeup: 3,
+                overrun: 0
+            }
+        );
+    }
+
+    #[test]
+    fn slots_begun_during_the_work_are_overruns() {
+        // Woke on time at 4 ms, worked 2.5 ms: slots 5 and 6 began during the work.
+        let n = NextSlot::after(4, 4 * MS + 1_000, 6 * MS + 501_000, MS);
+        assert_eq!(
+            n,
+            NextSlot {
+                index: 7,
+                late_wakeup: 0,
+                overrun: 2
+            }
+        );
+        // Woke 0.9 ms late (slot 5 not begun yet), worked 0.2 ms past slot 5: overrun, since
+        // the slot began while the work ran.
+        let n = NextSlot::after(4, 4 * MS + 900_000, 5 * MS + 100_000, MS);
+        assert_eq!((n.index, n.late_wakeup, n.overrun), (6, 0, 1));
+    }
+
+    #[test]
+    fn a_late_wake_up_followed_by_an_overrun_counts_both() {
+        // Woke at 6.5 ms for slot 4 (5, 6 had begun), worked until 9.2 ms (7, 8, 9 began).
+        let n = NextSlot::after(4, 6 * MS + 500_000, 9 * MS + 200_000, MS);
+        assert_eq!(
+            n,
+            NextSlot {
+                index: 10,
+                late_wakeup: 2,
+                overrun: 3
+            }
+        );
+        // A wake-up exactly at the next slot's start: that slot had begun.
+        let n = NextSlot::after(0, MS, MS + 10, MS);
+        assert_eq!((n.index, n.late_wakeup, n.overrun), (2, 1, 0));
     }
 }

@@ -73,7 +73,7 @@ pub enum OpenError {
         theirs: String,
     },
     /// Same type name, different layout: someone changed a message without bumping its version.
-    #[error("incompatible message layout on {service}: {type_name} is {ours_size} bytes (align {ours_align}) here but {theirs_size} bytes (align {theirs_align}) in the service; bump MESSAGE_VERSION after a layout change")]
+    #[error("incompatible message layout on {service}: {type_name} is {ours_size} bytes (align {ours_align}) here but {theirs_size} bytes (align {theirs_align}) in the service; bump the type's version (pbt::<Name>.v<N>) after a layout change")]
     IncompatibleLayout {
         /// The service name.
         service: String,

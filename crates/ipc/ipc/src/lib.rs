@@ -10,8 +10,10 @@
 //!   matters. Samples carry sequence numbers: [`Subscriber::latest`] reads the newest value,
 //!   [`Subscriber::next`] reads everything and reports gaps ([`SeqStatus`]).
 //! - [`Node::client`] / [`Node::server`]: request-response (the planner).
-//! - [`Node::run_cycle`]: fixed-rate loop with deadline accounting in the heartbeat; ends in
-//!   order on SIGINT/SIGTERM. [`HeartbeatMonitor`] and [`list_nodes`] give liveness.
+//! - [`Node::run_cycle`]: fixed-rate loop on an absolute schedule with deadline accounting
+//!   (missed slots by cause) in the heartbeat; ends in order on SIGINT/SIGTERM.
+//!   [`realtime::try_fifo`] asks for `SCHED_FIFO`; the heartbeat says whether it was granted.
+//!   [`HeartbeatMonitor`] and [`list_nodes`] give liveness.
 //! - A process opening a service with another version of a message gets
 //!   [`OpenError::IncompatibleVersion`] ("incompatible message version … uses
 //!   pbt::ModuleState.v2, the service carries pbt::ModuleState.v1").
@@ -43,12 +45,15 @@ mod health;
 pub mod introspect;
 mod node;
 mod pubsub;
+pub mod realtime;
 mod rpc;
 mod services;
 mod sweep;
 
 pub use args::{ArmArgs, ArmArgsError, NamespaceArgError, NamespaceArgs};
-pub use cycle::{Cycle, CycleOptions, CycleStats, CycleSummary, Flow, HeartbeatSender, StopReason};
+pub use cycle::{
+    Cycle, CycleOptions, CycleStats, CycleSummary, Flow, HeartbeatSender, SleepMode, StopReason,
+};
 pub use error::{
     error_chain, IntrospectError, Iox2Error, NodeError, OpenError, ReceiveError, RunError,
     SendError,

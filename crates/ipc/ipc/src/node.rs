@@ -384,6 +384,59 @@ impl Node {
         true
     }
 
+    /// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns` (the clock of
+    /// [`pbt_msgs::monotonic_ns`]) with `clock_nanosleep(TIMER_ABSTIME)`: the deadline does not
+    /// move with the time spent before the call. `false` once SIGINT or SIGTERM arrived (or
+    /// [`Node::request_shutdown`]), as [`Node::wait`].
+    ///
+    /// A signal that interrupts the sleep is checked at once: SIGINT/SIGTERM end it, any other
+    /// (SIGCONT after a stop, SIGUSR1, …) resumes the sleep to the same deadline. A signal that
+    /// arrives just before the sleep is seen when it ends. A deadline in the past returns at
+    /// once.
+    pub fn sleep_until_ns(&self, deadline_ns: u64) -> bool {
+        if self.termination_pending() {
+            return false;
+        }
+        let deadline = libc::timespec {
+            tv_sec: libc::time_t::try_from(deadline_ns / 1_000_000_000)
+                .unwrap_or(libc::time_t::MAX),
+            // Below 10^9: fits every c_long.
+            tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+        };
+        loop {
+            match absolute_sleep(&deadline) {
+                0 => break,
+                libc::EINTR => {
+                    if self.termination_pending() {
+                        return false;
+                    }
+                }
+                // EINVAL/ENOTSUP cannot happen for CLOCK_MONOTONIC and a valid timespec; keep
+                // the pace with a relative wait if they ever do.
+                _ => {
+                    let left = deadline_ns.saturating_sub(pbt_msgs::monotonic_ns());
+                    return self.wait(Duration::from_nanos(left));
+                }
+            }
+        }
+        !self.termination_pending()
+    }
+
+    /// Whether a shutdown is due: the latch, or SIGINT/SIGTERM recorded by iceoryx2's signal
+    /// handler (which this reading consumes, as iceoryx2's own wait does; the latch keeps it).
+    fn termination_pending(&self) -> bool {
+        if self.stop.get() {
+            return true;
+        }
+        if self.inner.signal_handling_mode() == SignalHandlingMode::HandleTerminationRequests
+            && iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+        {
+            self.stop.set(true);
+            return true;
+        }
+        false
+    }
+
     /// True once a shutdown was requested (a signal, or [`Node::request_shutdown`]); checks for
     /// a pending signal without sleeping.
     pub fn shutdown_requested(&self) -> bool {
@@ -444,6 +497,20 @@ impl Node {
             // An empty or broken WaitSet: behave like a plain sleep so callers keep their pace.
             Err(_) => self.wait(timeout),
         }
+    }
+}
+
+/// `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, deadline)`; returns its error number.
+#[allow(unsafe_code)]
+fn absolute_sleep(deadline: &libc::timespec) -> i32 {
+    // SAFETY: `deadline` is a valid timespec; no remainder is asked for (absolute sleep).
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            deadline,
+            std::ptr::null_mut(),
+        )
     }
 }
 

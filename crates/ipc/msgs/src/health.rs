@@ -60,10 +60,50 @@ impl NodeRunState {
     }
 }
 
+/// Scheduling policy of the thread that sends a node's heartbeats (its cycle loop),
+/// [`Heartbeat::rt_policy`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum RtPolicy {
+    /// `SCHED_OTHER` (the default time-sharing policy).
+    Other = 0,
+    /// `SCHED_FIFO`.
+    Fifo = 1,
+    /// `SCHED_RR`.
+    RoundRobin = 2,
+    /// Anything else (`SCHED_BATCH`, `SCHED_IDLE`, `SCHED_DEADLINE`, or not known).
+    Unknown = 255,
+}
+
+impl RtPolicy {
+    /// Decodes a wire code; unknown codes read as [`RtPolicy::Unknown`].
+    pub fn from_code(code: u8) -> Self {
+        match code {
+            0 => Self::Other,
+            1 => Self::Fifo,
+            2 => Self::RoundRobin,
+            _ => Self::Unknown,
+        }
+    }
+
+    /// Lower-case name for logs and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Other => "other",
+            Self::Fifo => "fifo",
+            Self::RoundRobin => "rr",
+            Self::Unknown => "unknown",
+        }
+    }
+}
+
 message! {
     /// Liveness and cycle statistics of one node on `pbt/<arm>/heartbeat` (every node publishes
     /// there; the launcher watches it). Statistics are totals since the node started.
-    pub struct Heartbeat = "pbt::Heartbeat.v1", qos = qos::HEARTBEAT;
+    ///
+    /// v2 (after v1): missed slots split by cause ([`Heartbeat::missed_late_wakeup`],
+    /// [`Heartbeat::missed_overrun`]) and the real-time scheduling of the loop thread.
+    pub struct Heartbeat = "pbt::Heartbeat.v2", qos = qos::HEARTBEAT;
     {
         /// Sequence and send time.
         pub header: Header,
@@ -97,6 +137,23 @@ message! {
         pub uptime_ns: u64,
         /// Lateness histogram, edges in [`JITTER_BUCKET_EDGES_NS`].
         pub jitter_hist: [u64; JITTER_BUCKETS],
+        /// Missed slots that had begun before the loop thread woke up, although the previous
+        /// cycle's work had ended in time (the thread was not running when its timer expired).
+        pub missed_late_wakeup: u64,
+        /// Missed slots that began while a cycle's work was running (the work ran past them).
+        /// `missed_late_wakeup + missed_overrun == missed_cycles`.
+        pub missed_overrun: u64,
+        /// [`RtPolicy`] code of the loop thread, read when the heartbeat was sent.
+        pub rt_policy: u8,
+        /// Real-time priority in force (1–99 under `SCHED_FIFO`/`SCHED_RR`, 0 otherwise).
+        pub rt_priority: u8,
+        /// Priority the process asked for (`pbt_ipc::realtime::try_fifo`), 0 = none asked;
+        /// the request is refused when `rt_errno` is not zero.
+        pub rt_requested: u8,
+        /// Always zero.
+        pub pad1: u8,
+        /// `errno` of the refused request (`EPERM` = 1), 0 when granted or none asked.
+        pub rt_errno: u32,
     }
 }
 
@@ -119,6 +176,13 @@ impl Default for Heartbeat {
             exec_mean_ns: 0,
             uptime_ns: 0,
             jitter_hist: [0; JITTER_BUCKETS],
+            missed_late_wakeup: 0,
+            missed_overrun: 0,
+            rt_policy: RtPolicy::Other as u8,
+            rt_priority: 0,
+            rt_requested: 0,
+            pad1: 0,
+            rt_errno: 0,
         }
     }
 }
@@ -127,6 +191,17 @@ impl Heartbeat {
     /// The node's state.
     pub fn state(&self) -> NodeRunState {
         NodeRunState::from_code(self.state)
+    }
+
+    /// The scheduling policy of the loop thread.
+    pub fn rt_policy(&self) -> RtPolicy {
+        RtPolicy::from_code(self.rt_policy)
+    }
+
+    /// `Some(errno)` when the node asked for real-time scheduling and did not get it (for the
+    /// launcher's "SCHED_FIFO not granted to driver-1 (EPERM)").
+    pub fn rt_refused(&self) -> Option<u32> {
+        (self.rt_errno != 0).then_some(self.rt_errno)
     }
 
     fn json_value(&self) -> Value {
@@ -146,6 +221,14 @@ impl Heartbeat {
             "exec_mean_ns": self.exec_mean_ns,
             "uptime_ns": self.uptime_ns,
             "jitter_hist": self.jitter_hist,
+            "missed_late_wakeup": self.missed_late_wakeup,
+            "missed_overrun": self.missed_overrun,
+            "realtime": {
+                "policy": self.rt_policy().name(),
+                "priority": self.rt_priority,
+                "requested": self.rt_requested,
+                "errno": self.rt_errno,
+            },
         })
     }
 }
@@ -302,6 +385,7 @@ impl Event {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Message;
 
     #[test]
     fn jitter_buckets_cover_everything() {
@@ -310,5 +394,34 @@ mod tests {
         assert_eq!(jitter_bucket(1_000), 1);
         assert_eq!(jitter_bucket(49_999_999), JITTER_BUCKETS - 2);
         assert_eq!(jitter_bucket(u64::MAX), JITTER_BUCKETS - 1);
+    }
+
+    #[test]
+    fn heartbeat_json_has_the_causes_and_the_scheduling() {
+        let hb = Heartbeat {
+            missed_cycles: 5,
+            missed_late_wakeup: 3,
+            missed_overrun: 2,
+            rt_policy: RtPolicy::Other as u8,
+            rt_requested: 50,
+            rt_errno: 1,
+            ..Heartbeat::default()
+        };
+        let j = hb.to_json();
+        assert_eq!(j["missed_late_wakeup"], 3);
+        assert_eq!(j["missed_overrun"], 2);
+        assert_eq!(j["realtime"]["policy"], "other");
+        assert_eq!(j["realtime"]["requested"], 50);
+        assert_eq!(j["realtime"]["errno"], 1);
+        assert_eq!(hb.rt_refused(), Some(1));
+        let granted = Heartbeat {
+            rt_policy: RtPolicy::Fifo as u8,
+            rt_priority: 50,
+            rt_requested: 50,
+            ..Heartbeat::default()
+        };
+        assert_eq!(granted.rt_policy(), RtPolicy::Fifo);
+        assert_eq!(granted.rt_refused(), None);
+        assert_eq!(RtPolicy::from_code(7), RtPolicy::Unknown);
     }
 }

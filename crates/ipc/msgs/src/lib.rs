@@ -1,7 +1,8 @@
 //! Every message that crosses a process boundary in pbt, the service names and their QoS.
 //!
 //! Messages are `#[repr(C)]`, fixed-size, `Copy` and [`ZeroCopySend`](iceoryx2::prelude::ZeroCopySend)
-//! with an explicit, versioned iceoryx2 type name (`"pbt::ModuleState.v1"`): an old process
+//! with an explicit, versioned iceoryx2 type name (`"pbt::ModuleState.v1"`, `"pbt::Heartbeat.v2"`;
+//! each message has its own version, bumped when its layout or meaning changes): an old process
 //! meeting a new one fails with "incompatible message version" (see `pbt-ipc`) instead of reading
 //! garbage. Every message starts with a [`Header`] (sequence number, monotonic time stamp) and
 //! implements [`Message`], which also fixes the [`Qos`] of its topic.
@@ -17,11 +18,11 @@
 //! two linear, two bending), [`MAX_JOINTS`] joints (6 host-arm joints + 2 per unit).
 //!
 //! ```
-//! use pbt_msgs::{Message, ModuleState, Namespace, MESSAGE_VERSION};
+//! use pbt_msgs::{split_type_name, Message, ModuleState, Namespace};
 //! let ns = Namespace::new("demo")?;
 //! let topic = ns.module_state(2)?;
 //! assert_eq!(topic.name(), "pbt/demo/module/2/state");
-//! assert_eq!(ModuleState::TYPE_NAME, format!("pbt::ModuleState.v{MESSAGE_VERSION}"));
+//! assert_eq!(split_type_name(ModuleState::TYPE_NAME), Some(("pbt::ModuleState", 1)));
 //! let s = ModuleState { module: 2, theta_rad: 0.4, ..Default::default() };
 //! assert_eq!(s.to_json()["theta_rad"], 0.4);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
@@ -47,11 +48,11 @@ pub use driver::{
     REQUEST_SWAP,
 };
 pub use health::{
-    jitter_bucket, Event, EventKind, Heartbeat, NodeRunState, CODE_GRIPPER, CODE_TRAJECTORY_DONE,
-    CODE_TRAJECTORY_FAILED, CODE_TRAJECTORY_STARTED, JITTER_BUCKETS, JITTER_BUCKET_EDGES_NS,
-    SEVERITY_CRITICAL, SEVERITY_INFO, SEVERITY_WARNING,
+    jitter_bucket, Event, EventKind, Heartbeat, NodeRunState, RtPolicy, CODE_GRIPPER,
+    CODE_TRAJECTORY_DONE, CODE_TRAJECTORY_FAILED, CODE_TRAJECTORY_STARTED, JITTER_BUCKETS,
+    JITTER_BUCKET_EDGES_NS, SEVERITY_CRITICAL, SEVERITY_INFO, SEVERITY_WARNING,
 };
-pub use message::{monotonic_ns, split_type_name, Header, Message, TypeLayout, MESSAGE_VERSION};
+pub use message::{monotonic_ns, split_type_name, Header, Message, TypeLayout};
 pub use module::{
     fault, mode_code, mode_from_code, Clutch, Control, ModuleCommand, ModuleState, MotorState,
     MODE_BENDING, MODE_PRISMATIC, MODE_REQUEST_BENDING, MODE_REQUEST_KEEP, MODE_REQUEST_PRISMATIC,
@@ -79,7 +80,7 @@ pub const MAX_SEGMENTS: usize = 8;
 
 macro_rules! layouts {
     ($($t:ty => $size:expr, $align:expr;)*) => {
-        // Compile-time layout check: a change here is a wire change, bump MESSAGE_VERSION.
+        // Compile-time layout check: a change here is a wire change, bump the type's version.
         $(
             const _: () = assert!(core::mem::size_of::<$t>() == $size);
             const _: () = assert!(core::mem::align_of::<$t>() == $align);
@@ -99,7 +100,7 @@ layouts! {
     TrajectorySegment => 1112, 8;
     PlannerRequest => 456, 8;
     PlannerReply => 8992, 8;
-    Heartbeat => 280, 8;
+    Heartbeat => 304, 8;
     Event => 152, 8;
 }
 
@@ -109,14 +110,21 @@ pub fn layout_of(type_name: &str) -> Option<&'static TypeLayout> {
 }
 
 /// Checks at run time what the compile-time asserts already guarantee, plus the naming rule
-/// (`pbt::<Name>.v<MESSAGE_VERSION>`); for tools and tests.
+/// (`pbt::<Name>.v<N>`, N ≥ 1, one entry per name); for tools and tests.
 pub fn check_layouts() -> Result<(), String> {
-    for l in LAYOUTS {
+    for (i, l) in LAYOUTS.iter().enumerate() {
         match split_type_name(l.type_name) {
-            Some((base, v)) if base.starts_with("pbt::") && v == MESSAGE_VERSION => {}
+            Some((base, v)) if base.starts_with("pbt::") && v >= 1 => {
+                if LAYOUTS[..i]
+                    .iter()
+                    .any(|o| split_type_name(o.type_name).is_some_and(|(b, _)| b == base))
+                {
+                    return Err(format!("{base} is listed twice"));
+                }
+            }
             _ => {
                 return Err(format!(
-                    "type name {:?} does not follow pbt::<Name>.v{MESSAGE_VERSION}",
+                    "type name {:?} does not follow pbt::<Name>.v<N>",
                     l.type_name
                 ))
             }
@@ -163,6 +171,8 @@ mod tests {
     fn layouts_and_names_are_consistent() {
         check_layouts().unwrap();
         assert_eq!(layout_of("pbt::ModuleState.v1").map(|l| l.size), Some(304));
+        assert_eq!(layout_of("pbt::Heartbeat.v2").map(|l| l.size), Some(304));
+        assert_eq!(layout_of("pbt::Heartbeat.v1"), None);
         assert_eq!(split_type_name("pbt::Event.v12"), Some(("pbt::Event", 12)));
         assert_eq!(split_type_name("Event"), None);
     }

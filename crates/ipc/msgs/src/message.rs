@@ -6,11 +6,6 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::qos::Qos;
 
-/// Version of the message set. Every type name ends in `.v{MESSAGE_VERSION}`; change any layout
-/// or meaning and bump it, so that an old process meeting a new one fails with
-/// "incompatible message version" instead of reading garbage.
-pub const MESSAGE_VERSION: u32 = 1;
-
 /// First field of every message: who-comes-when bookkeeping.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend)]
 #[type_name("pbt::Header.v1")]
@@ -42,6 +37,9 @@ pub(crate) fn raw_monotonic_ns() -> u64 {
 /// type (for instance an older version of a message) and use it with `pbt-ipc`'s generic API.
 pub trait Message: ZeroCopySend + Copy + Default + fmt::Debug + Send + 'static {
     /// The iceoryx2 type name, e.g. `"pbt::ModuleState.v1"`; equal to the `#[type_name]` attribute.
+    /// The version is the message's own: change its layout or meaning and bump it, so that an
+    /// old process meeting a new one fails with "incompatible message version" instead of
+    /// reading garbage.
     const TYPE_NAME: &'static str;
     /// The topic settings every service of this type is built with.
     const QOS: Qos;

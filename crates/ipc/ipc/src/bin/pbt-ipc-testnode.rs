@@ -143,6 +143,10 @@ enum Mode {
         period_us: u64,
         #[arg(long)]
         cycles: Option<u64>,
+        /// Ask for SCHED_FIFO at this priority first (`pbt_ipc::realtime::try_fifo`); prints
+        /// `{"rt": …}` with the outcome before READY.
+        #[arg(long)]
+        rt_priority: Option<i32>,
     },
 }
 
@@ -517,16 +521,25 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
             name,
             period_us,
             cycles,
+            rt_priority,
         } => {
+            if let Some(p) = rt_priority {
+                let errno = pbt_ipc::realtime::try_fifo(p)
+                    .err()
+                    .and_then(|e| e.raw_os_error());
+                out(json!({"rt": {"granted": errno.is_none(), "errno": errno.unwrap_or(0)}}));
+            }
             let node = Node::new(&ns, &name)?;
             ready(&node);
             let mut opts = CycleOptions::new(Duration::from_micros(period_us));
             opts.max_cycles = cycles;
             let summary =
                 node.run_cycle(&opts, |_| Ok::<_, std::convert::Infallible>(Flow::Continue))?;
+            let s = summary.stats;
             out(json!({
-                "reason": format!("{:?}", summary.reason), "cycles": summary.stats.cycles,
-                "missed": summary.stats.missed_cycles, "jitter_max_ns": summary.stats.jitter_max_ns,
+                "reason": format!("{:?}", summary.reason), "cycles": s.cycles,
+                "missed": s.missed_cycles, "missed_late_wakeup": s.missed_late_wakeup,
+                "missed_overrun": s.missed_overrun, "jitter_max_ns": s.jitter_max_ns,
             }));
         }
     }
