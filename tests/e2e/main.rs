@@ -35,6 +35,26 @@ fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
     for step in ["unfold", "bend unit 1", "reach", "fold back"] {
         assert!(out.contains(step), "{out}");
     }
+    // The drivers ask for SCHED_FIFO 50: granted (the row says so) or refused (a line says why).
+    for d in ["driver-1", "driver-2"] {
+        let row = out
+            .lines()
+            .find(|r| r.trim_start().starts_with(&format!("{d} ")))
+            .unwrap_or_else(|| panic!("no summary row for {d}: {out}"));
+        assert!(
+            row.contains("fifo 50") || out.contains(&format!("SCHED_FIFO not granted to {d} (")),
+            "{row}\n{out}"
+        );
+        // Missed slots split by cause add up.
+        let cols: Vec<&str> = row.split_whitespace().collect();
+        let missed: u64 = cols[2].parse().unwrap();
+        let (late, over) = cols[3].split_once('/').expect("late/overrun");
+        assert_eq!(
+            late.parse::<u64>().unwrap() + over.parse::<u64>().unwrap(),
+            missed,
+            "{row}"
+        );
+    }
     assert!(out.contains("shared memory: clean"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
@@ -130,7 +150,7 @@ fn killed_driver_is_restarted_and_the_arm_state_is_continuous() {
         .find(|r| r.trim_start().starts_with("driver-2 "))
         .expect("summary row");
     assert_eq!(
-        row.split_whitespace().nth(3),
+        row.split_whitespace().nth(4),
         Some("1"),
         "one restart: {row}"
     );
@@ -279,7 +299,7 @@ fn driver_plugin_is_hot_swapped_and_a_broken_one_refused_while_the_arm_runs() {
         .find(|r| r.trim_start().starts_with("driver-1 "))
         .expect("summary row");
     assert_eq!(
-        row.split_whitespace().nth(3),
+        row.split_whitespace().nth(4),
         Some("0"),
         "no restart: the running plugin kept the arm: {row}"
     );

@@ -192,14 +192,28 @@ fn print_summary(
 ) {
     println!("summary: {:.2} s", s.elapsed.as_secs_f64());
     println!(
-        "  {:<12} {:>9} {:>8} {:>9}  ended",
-        "process", "cycles", "missed", "restarts"
+        "  {:<12} {:>9} {:>8} {:>13} {:>9}  {:<9} ended",
+        "process", "cycles", "missed", "late/overrun", "restarts", "sched"
     );
     for p in &s.processes {
         println!(
-            "  {:<12} {:>9} {:>8} {:>9}  {}",
-            p.name, p.cycles, p.missed_cycles, p.restarts, p.ended
+            "  {:<12} {:>9} {:>8} {:>13} {:>9}  {:<9} {}",
+            p.name,
+            p.cycles,
+            p.missed_cycles,
+            format!("{}/{}", p.missed_late_wakeup, p.missed_overrun),
+            p.restarts,
+            p.scheduling,
+            p.ended
         );
+    }
+    for p in &s.processes {
+        if let Some(e) = &p.rt_refused {
+            println!(
+                "  SCHED_FIFO not granted to {} ({e}): its loop ran at normal priority",
+                p.name
+            );
+        }
     }
     let restarts: u32 = s.processes.iter().map(|p| p.restarts).sum();
     let missed: u64 = s.processes.iter().map(|p| p.missed_cycles).sum();

@@ -97,6 +97,9 @@ pub struct LaunchConfig {
     pub processes: Vec<ProcessKind>,
     /// Driver loop rate `[Hz]`. By default, 1000.
     pub rate_hz: u32,
+    /// SCHED_FIFO priority the driver hosts ask for (0 = none); the summary says where it was
+    /// not granted. By default, 50.
+    pub rt_priority: u8,
     /// Time a process has to report ready `[s]`. By default, 20 s.
     pub ready_timeout_s: f64,
     /// Heartbeat silence after which a process counts as hung `[s]`. By default, 1 s.
@@ -131,6 +134,7 @@ impl Default for LaunchConfig {
                 ProcessKind::Planner,
             ],
             rate_hz: 1000,
+            rt_priority: 50,
             ready_timeout_s: 20.0,
             heartbeat_timeout_s: 1.0,
             stop_grace_s: 2.0,

@@ -128,6 +128,8 @@ pub(crate) fn process_specs(
                         (i + 1).to_string(),
                         "--rate-hz".to_string(),
                         cfg.rate_hz.to_string(),
+                        "--rt-priority".to_string(),
+                        cfg.rt_priority.to_string(),
                         "--plugin".to_string(),
                         lib.display().to_string(),
                     ]);

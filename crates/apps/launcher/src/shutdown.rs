@@ -46,6 +46,18 @@ impl crate::Launch {
                 restarts: p.restarts,
                 cycles: p.last_heartbeat.map_or(0, |h| h.cycles),
                 missed_cycles: p.last_heartbeat.map_or(0, |h| h.missed_cycles),
+                missed_late_wakeup: p.last_heartbeat.map_or(0, |h| h.missed_late_wakeup),
+                missed_overrun: p.last_heartbeat.map_or(0, |h| h.missed_overrun),
+                scheduling: p
+                    .last_heartbeat
+                    .map_or(String::new(), |h| match h.rt_policy() {
+                        pbt_msgs::RtPolicy::Other => "other".to_string(),
+                        other => format!("{} {}", other.name(), h.rt_priority),
+                    }),
+                rt_refused: p
+                    .last_heartbeat
+                    .and_then(|h| h.rt_refused())
+                    .map(pbt_ipc::realtime::errno_name),
                 ended: p.ended.clone(),
             })
             .collect();

@@ -14,6 +14,14 @@ pub struct ProcessSummary {
     pub cycles: u64,
     /// Missed cycles from its last heartbeat.
     pub missed_cycles: u64,
+    /// Of those, slots missed because the loop woke up late.
+    pub missed_late_wakeup: u64,
+    /// Of those, slots missed because the work ran past them.
+    pub missed_overrun: u64,
+    /// Scheduling of its loop thread (`fifo 50`, `other`), from its last heartbeat.
+    pub scheduling: String,
+    /// SCHED_FIFO was asked for and refused, with the errno's name.
+    pub rt_refused: Option<String>,
     /// How it ended.
     pub ended: String,
 }

@@ -54,8 +54,9 @@ pub struct HostOptions {
     pub record_lateness: bool,
     /// Print progress lines on stderr. By default, `true`.
     pub verbose: bool,
-    /// Run the loop thread under SCHED_FIFO at this priority (1–99; needs root or
-    /// CAP_SYS_NICE; a refusal is reported and the loop runs normally). By default, `None`.
+    /// Run the loop thread under SCHED_FIFO at this priority (1–99; needs root, CAP_SYS_NICE or
+    /// an RLIMIT_RTPRIO; a refusal is reported, in the log and the heartbeats, and the loop runs
+    /// normally). By default, `None` (the `pbt-driver-host` command asks for 50).
     pub rt_priority: Option<i32>,
     /// Start with the e-stop latched (a restart of a host whose module was e-stopped: the
     /// latch survives the restart until a reset). By default, `false`.
@@ -857,7 +858,7 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         path.display()
     ));
     if let Some(prio) = opts.rt_priority {
-        match set_realtime(prio) {
+        match pbt_ipc::realtime::try_fifo(prio) {
             Ok(()) => st.say(&format!("loop thread under SCHED_FIFO priority {prio}")),
             Err(e) => st.say(&format!("SCHED_FIFO refused ({e}); running without")),
         }
@@ -933,21 +934,6 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         start,
         end: ProcStat::now(),
     })
-}
-
-/// Puts the calling thread under SCHED_FIFO at `priority`.
-#[allow(unsafe_code)]
-fn set_realtime(priority: i32) -> std::io::Result<()> {
-    let param = libc::sched_param {
-        sched_priority: priority.clamp(1, 99),
-    };
-    // SAFETY: plain syscall on the calling thread with a valid parameter block.
-    let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
-    if r == 0 {
-        Ok(())
-    } else {
-        Err(std::io::Error::from_raw_os_error(r))
-    }
 }
 
 fn reply(st: &State, ok: bool, text: &str, sw: u64, pr: u64, cycle: u64) -> DriverReply {

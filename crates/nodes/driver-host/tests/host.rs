@@ -458,5 +458,9 @@ fn a_restarted_host_resumes_at_the_state_it_is_given() {
         (s.phi_rad - 0.3).abs() < 1e-3 && (s.theta_rad - 1.1).abs() < 1e-3,
         "{s:?}"
     );
-    assert!(h.log().contains("resuming from its last state"), "{}", h.log());
+    assert!(
+        h.log().contains("resuming from its last state"),
+        "{}",
+        h.log()
+    );
 }

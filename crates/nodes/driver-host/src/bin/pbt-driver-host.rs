@@ -44,9 +44,10 @@ struct RunArgs {
     /// Swap automatically when the plugin file changes (e.g. after `cargo build`).
     #[arg(long)]
     watch: bool,
-    /// Run the loop under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE).
-    #[arg(long)]
-    rt_priority: Option<i32>,
+    /// Run the loop under SCHED_FIFO at this priority (1-99; 0 = do not ask). Needs root,
+    /// CAP_SYS_NICE or an RLIMIT_RTPRIO; when refused the loop runs normally and says so.
+    #[arg(long, default_value_t = 50)]
+    rt_priority: i32,
     /// Start with the e-stop latched (the launcher restarts an e-stopped module's host so).
     #[arg(long)]
     start_estopped: bool,
@@ -142,7 +143,7 @@ fn host(a: RunArgs) -> Result<()> {
     opts.rate_hz = a.rate_hz;
     opts.plugin = a.plugin;
     opts.watch = a.watch;
-    opts.rt_priority = a.rt_priority;
+    opts.rt_priority = (a.rt_priority != 0).then_some(a.rt_priority);
     opts.start_estopped = a.start_estopped;
     opts.resume_from = a.resume_from;
     opts.controller.watchdog = Duration::from_millis(a.watchdog_ms);
