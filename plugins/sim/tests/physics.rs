@@ -51,7 +51,8 @@ fn position_control_reaches_the_setpoint_against_gravity() {
     assert!((s.phi() - 0.3).abs() < 1e-3, "φ = {}", s.phi());
     // The load pulls the scissor: a small steady error of the PD loop is expected.
     assert!((s.theta() - 0.5).abs() < 0.01, "θ = {}", s.theta());
-    assert_eq!(fb.clutch, clutch::RELEASED);
+    assert_eq!(fb.clutch & 0xFF, clutch::RELEASED);
+    assert_ne!(fb.clutch & clutch::SENSED, 0, "the simulated clutch is what a sensor sees");
     assert!((fb.motors[1].position_rad - fb.motors[2].position_rad).abs() < 1e-9);
     assert!(
         fb.motors[1].current_a.abs() > 0.0,
@@ -90,7 +91,7 @@ fn clutch_engages_only_at_zero_and_then_bends() {
         10,
         &mut fb,
     );
-    assert_eq!(fb.clutch, clutch::RELEASED);
+    assert_eq!(fb.clutch & 0xFF, clutch::RELEASED);
     assert!(
         fb.fault_text().contains("cannot engage"),
         "{}",
@@ -107,9 +108,9 @@ fn clutch_engages_only_at_zero_and_then_bends() {
         &mut fb,
     );
     run(&mut s, &position(0.0, 0.0, 0.0, 0), 2011, 10, &mut fb);
-    assert_eq!(fb.clutch, clutch::MOVING);
+    assert_eq!(fb.clutch & 0xFF, clutch::MOVING);
     run(&mut s, &position(0.0, 0.0, 0.0, 0), 2021, 100, &mut fb);
-    assert_eq!(fb.clutch, clutch::ENGAGED);
+    assert_eq!(fb.clutch & 0xFF, clutch::ENGAGED);
     // Bend to −0.5 rad: bending motors at r_rev θ, linear motors hold 0.
     run(&mut s, &position(0.0, 0.0, -1.0, 0), 2121, 3000, &mut fb);
     assert!((s.theta() + 0.5).abs() < 0.01, "θ = {}", s.theta());
@@ -121,7 +122,7 @@ fn clutch_engages_only_at_zero_and_then_bends() {
         5,
         &mut fb,
     );
-    assert_eq!(fb.clutch, clutch::ENGAGED);
+    assert_eq!(fb.clutch & 0xFF, clutch::ENGAGED);
     assert!(fb.fault_text().contains("cannot release"));
 }
 
