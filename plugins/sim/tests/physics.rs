@@ -52,7 +52,11 @@ fn position_control_reaches_the_setpoint_against_gravity() {
     // The load pulls the scissor: a small steady error of the PD loop is expected.
     assert!((s.theta() - 0.5).abs() < 0.01, "θ = {}", s.theta());
     assert_eq!(fb.clutch & 0xFF, clutch::RELEASED);
-    assert_ne!(fb.clutch & clutch::SENSED, 0, "the simulated clutch is what a sensor sees");
+    assert_ne!(
+        fb.clutch & clutch::SENSED,
+        0,
+        "the simulated clutch is what a sensor sees"
+    );
     assert!((fb.motors[1].position_rad - fb.motors[2].position_rad).abs() < 1e-9);
     assert!(
         fb.motors[1].current_a.abs() > 0.0,

@@ -15,7 +15,8 @@ use pbt_msgs::Namespace;
 use crate::error::NodeError;
 
 /// The iceoryx2 config of an arm: defaults, with the arm's domain as file prefix
-/// ([`Namespace::domain`]) and its private root folder ([`arm_root`], created 0700 and checked).
+/// ([`Namespace::domain`]) and its private root folder ([`arm_root`]; a node creates it 0700 and
+/// checks it, a read-only caller such as `pbt nodes` leaves nothing behind).
 /// Passing it explicitly everywhere also keeps iceoryx2 from looking for a config file (and from
 /// warning "No config file was loaded").
 pub fn domain_config(ns: &Namespace) -> Result<Config, NodeError> {
@@ -27,7 +28,6 @@ pub fn domain_config(ns: &Namespace) -> Result<Config, NodeError> {
         prefix: prefix.clone(),
     })?;
     let root = arm_root(ns);
-    private_dir(ns, &root)?;
     let mut text = root.display().to_string();
     if !text.ends_with('/') {
         text.push('/');
@@ -57,7 +57,8 @@ pub fn arm_root(ns: &Namespace) -> std::path::PathBuf {
 }
 
 /// Creates `dir` (and its parent) 0700 if missing; refuses a folder (or parent) that is a
-/// symbolic link, not owned by this user, or open to group or others.
+/// symbolic link or not owned by this user, and a parent open to group or others. The arm's own
+/// folder inside that private parent is set back to 0700 if iceoryx2 (re)created it 0750.
 #[allow(unsafe_code)]
 fn private_dir(ns: &Namespace, dir: &std::path::Path) -> Result<(), NodeError> {
     use std::os::unix::fs::{DirBuilderExt, MetadataExt};
@@ -85,7 +86,11 @@ fn private_dir(ns: &Namespace, dir: &std::path::Path) -> Result<(), NodeError> {
                 format!("owned by uid {}, not by you (uid {euid})", md.uid()),
             ));
         }
-        if md.mode() & 0o077 != 0 {
+        if md.mode() & 0o077 != 0 && d == dir && d != parent {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::set_permissions(d, std::fs::Permissions::from_mode(0o700))
+                .map_err(|e| bad(d, format!("cannot make it 0700: {e}")))?;
+        } else if md.mode() & 0o077 != 0 {
             return Err(bad(
                 d,
                 format!(
@@ -385,6 +390,7 @@ impl Node {
     pub fn with_options(ns: &Namespace, name: &str, opts: NodeOptions) -> Result<Self, NodeError> {
         init_logging();
         let config = domain_config(ns)?;
+        private_dir(ns, &arm_root(ns))?;
         let cleanup = if opts.cleanup_dead_nodes {
             scan_nodes(ns, &config, true)?.1
         } else {
