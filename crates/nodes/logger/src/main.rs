@@ -35,10 +35,14 @@ struct Args {
     /// Stream to a running rerun viewer.
     #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = DEFAULT_VIEWER_URL)]
     connect: Option<String>,
-    /// Write the .rrd footer (chunk manifest). Costs memory growing with the run's length (about
-    /// 0.4 MB/s for 8 modules at 1 kHz); without it memory is bounded and `rerun rrd optimize`
-    /// adds the footer later.
+    /// Write the .rrd without its footer (the manifest of every chunk, written when the logger
+    /// stops; `rerun rrd verify` requires it, readers use it for random access). Until the stop,
+    /// rerun keeps ~2 kB per chunk for it (one chunk per entity and flush, whatever the sample
+    /// rate); without it the file still reads by a full scan, and `rerun rrd optimize` adds one.
     #[arg(long)]
+    no_footer: bool,
+    /// The footer is written by default; accepted so that older command lines keep working.
+    #[arg(long, hide = true, conflicts_with = "no_footer")]
     footer: bool,
     /// 3D frames per second of sample time.
     #[arg(long, default_value_t = 50.0)]
@@ -100,7 +104,7 @@ fn main_inner() -> anyhow::Result<()> {
     let sinks = Sinks {
         save: args.save.clone(),
         viewer,
-        footer: args.footer,
+        footer: args.footer || !args.no_footer,
     };
     let mut opts = LoggerOptions::new(spec, namespace, sinks);
     opts.node_name = args.name.clone();

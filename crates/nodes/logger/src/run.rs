@@ -187,6 +187,9 @@ pub fn run(
         .flush_with_timeout(Duration::from_secs(5))
         .err()
         .map(|e| e.to_string());
+    // The last handle (the recorder's went with the writer thread): dropping it joins rerun's
+    // threads, and the file sink's drop writes the `.rrd` footer (`Sinks::footer`) before the
+    // size below is read. An early return drops it the same way.
     drop(rec);
     drop(node);
     let file_bytes = opened

@@ -31,18 +31,31 @@ pub enum Viewer {
 }
 
 /// Destinations of one recording (at least one).
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Sinks {
     /// Write a `.rrd` file.
     pub save: Option<PathBuf>,
     /// Stream to a viewer.
     pub viewer: Option<Viewer>,
-    /// Write the `.rrd` footer (the chunk manifest, for random access). To build it the SDK
-    /// keeps per-chunk metadata in memory until the file is closed (measured: +0.4 MB/s for 8
-    /// modules at 1 kHz), so by default there is none and memory stays bounded on runs of any
-    /// length; the viewer and `RrdReader(…).stream()` read such files, and `rerun rrd optimize`
-    /// adds the footer afterwards.
+    /// End the `.rrd` file with its footer: the manifest of every chunk (where it is, its entity,
+    /// its time range per timeline and component), which `rerun rrd verify` requires and readers
+    /// use for random access (`RrdReader(…).store()`); a file without it reads only by a full scan
+    /// and counts as "legacy" for the SDK. rerun writes it when the file sink is dropped, i.e. when
+    /// the last handle of the recording stream goes (the end of [`crate::run::run`]); until then
+    /// it keeps the manifest's rows in memory, one per chunk (the logger hands one chunk per entity
+    /// and flush to rerun: that grows with the run's length and entities, not with the sample
+    /// rate). By default, this is `true`.
     pub footer: bool,
+}
+
+impl Default for Sinks {
+    fn default() -> Self {
+        Self {
+            save: None,
+            viewer: None,
+            footer: true,
+        }
+    }
 }
 
 impl Sinks {

@@ -38,7 +38,7 @@ def main(rrd, published, summary):
     pub = json.load(open(published))
     summ = json.load(open(summary))["summary"]
     with warnings.catch_warnings():
-        # Files without a footer (the logger's default: bounded memory) are read by a full scan.
+        # `stream()` reads every chunk (with or without a footer: --no-footer files warn).
         warnings.simplefilter("ignore")
         store = rx.RrdReader(rrd).stream().collect()
     schema = store.schema()

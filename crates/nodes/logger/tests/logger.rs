@@ -85,12 +85,13 @@ impl Proc {
         }
     }
 
-    fn interrupt(&self) {
+    /// Sends `SIG<name>` (`INT`, `TERM`, `KILL`).
+    fn signal(&self, name: &str) {
         let ok = Command::new("kill")
-            .args(["-INT", &self.child.id().to_string()])
+            .args([&format!("-{name}"), &self.child.id().to_string()])
             .status()
             .is_ok_and(|s| s.success());
-        assert!(ok, "kill -INT failed");
+        assert!(ok, "kill -{name} failed");
     }
 
     /// Waits for exit (watchdog: `timeout`); returns the exit code and the remaining lines.
@@ -138,6 +139,85 @@ fn python_checks(rrd: &Path, published: &Path, summary: &Path) {
     println!("{text}");
 }
 
+/// `check_footer.py RRD footer|none`: what the rerun Python SDK says about the file's footer.
+fn python_footer_checks(rrd: &Path, expect: &str) -> String {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/check_footer.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg(rrd)
+        .arg(expect)
+        .output()
+        .expect(
+            "python3 is needed to read the recording back (with rerun-sdk[datafusion]==0.36.3)",
+        );
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "check_footer.py {expect} failed:\n{text}"
+    );
+    println!("{text}");
+    text
+}
+
+/// `rerun rrd verify [extra] RRD` (the command the rerun-sdk wheel installs): exit code, output.
+fn rerun_verify(rrd: &Path, extra: &[&str]) -> (i32, String) {
+    let out = Command::new("rerun")
+        .args(["rrd", "verify"])
+        .args(extra)
+        .arg(rrd)
+        .output()
+        .expect("the `rerun` command (pip install \"rerun-sdk[datafusion]==0.36.3\") is needed");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.code().unwrap_or(-1), text)
+}
+
+/// The byte span of the footer's manifest when the file ends with rerun's stream footer: the last
+/// 32 bytes are the manifest's offset and length (u64 LE each), its xxh32 checksum (u32), then
+/// `RRF2` `FOOT` and the number of manifests (u32 LE, 1); `None` otherwise.
+fn stream_footer(rrd: &Path) -> Option<(u64, u64)> {
+    let bytes = std::fs::read(rrd).unwrap();
+    let tail = bytes.get(bytes.len().checked_sub(32)?..)?;
+    if &tail[20..28] != b"RRF2FOOT" || tail[28..32] != 1u32.to_le_bytes() {
+        return None;
+    }
+    let start = u64::from_le_bytes(tail[0..8].try_into().unwrap());
+    let len = u64::from_le_bytes(tail[8..16].try_into().unwrap());
+    assert_eq!(
+        start + len + 32,
+        bytes.len() as u64,
+        "the manifest must end where the stream footer starts"
+    );
+    Some((start, len))
+}
+
+/// The file ends with a footer that `rerun rrd verify` accepts and the Python SDK reads as a
+/// manifest of every chunk.
+fn assert_complete_with_footer(rrd: &Path) {
+    let len = std::fs::metadata(rrd).unwrap().len();
+    let (start, manifest) = stream_footer(rrd).unwrap_or_else(|| {
+        panic!(
+            "{} ({len} B) does not end with rerun's stream footer (RRF2 FOOT)",
+            rrd.display()
+        )
+    });
+    println!(
+        "footer: manifest {manifest} B at {start} + 32 B stream footer, file {len} B ({:.1} %)",
+        100.0 * (manifest + 32) as f64 / len as f64
+    );
+    let (code, text) = rerun_verify(rrd, &[]);
+    assert_eq!(code, 0, "rerun rrd verify {}:\n{text}", rrd.display());
+    assert!(text.contains("verified without error"), "{text}");
+    python_footer_checks(rrd, "footer");
+}
+
 fn shm_left(ns: &str) -> Vec<String> {
     pbt_ipc::namespace_files(&pbt_msgs::Namespace::new(ns).expect("test namespace"))
         .into_iter()
@@ -157,8 +237,20 @@ struct Recorded {
 }
 
 /// Replays `seconds` of a `config_name` arm at `rate` into a logger started with `extra` args
-/// (and `--save <dir>/run.rrd`).
+/// (and `--save <dir>/run.rrd`), stopped with SIGINT.
 fn record(tag: &str, config_name: &str, seconds: f64, rate: f64, extra: &[&str]) -> Recorded {
+    record_until(tag, config_name, seconds, rate, extra, "INT")
+}
+
+/// [`record`], stopped with `SIG<stop>` once the replay is done.
+fn record_until(
+    tag: &str,
+    config_name: &str,
+    seconds: f64,
+    rate: f64,
+    extra: &[&str],
+    stop: &str,
+) -> Recorded {
     let (ns, dir) = unique(tag);
     let rrd = dir.join("run.rrd");
     let published = dir.join("published.json");
@@ -193,7 +285,7 @@ fn record(tag: &str, config_name: &str, seconds: f64, rate: f64, extra: &[&str])
     );
     let (code, _) = replay.finish(Duration::from_secs(120));
     assert_eq!(code, 0, "replay failed");
-    logger.interrupt();
+    logger.signal(stop);
     let (code, lines) = logger.finish(Duration::from_secs(120));
     assert_eq!(code, 0, "logger failed: {lines:#?}");
     assert!(
@@ -228,6 +320,52 @@ fn replayed_two_module_run_is_recorded_and_reads_back() {
     let s = &r.summary["summary"];
     assert_eq!(s["dropped"], 0, "{s}");
     assert!(s["file_bytes"].as_u64().unwrap() > 0);
+    // Stopped with SIGINT: the file is complete, footer included (the summary's size too).
+    assert!(stream_footer(&r.rrd).is_some(), "no footer");
+    assert_eq!(
+        s["file_bytes"].as_u64(),
+        Some(std::fs::metadata(&r.rrd).unwrap().len())
+    );
+    let _ = std::fs::remove_dir_all(&r.dir);
+}
+
+/// The default: the `.rrd` ends with rerun's footer. Stopped with SIGTERM (what `pbt launch`
+/// sends the logger, last), the file passes `rerun rrd verify` (which requires the footer) and
+/// the Python SDK reads it without its "legacy format" warning, through the manifest.
+#[test]
+fn a_run_stopped_with_sigterm_ends_with_a_footer_rerun_verifies() {
+    let r = record_until("foot", "two_module_arm.toml", 1.5, 1000.0, &[], "TERM");
+    assert_complete_with_footer(&r.rrd);
+    let left = shm_left(&r.ns);
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+    let _ = std::fs::remove_dir_all(&r.dir);
+}
+
+/// `--no-footer` (documented in --help): the file has no footer (rerun's verify says so, its
+/// tail is the last chunk, not `RRF2 FOOT`), and still reads by a full scan.
+#[test]
+fn no_footer_flag_writes_a_file_that_reads_by_a_full_scan() {
+    let help = Command::new(LOGGER).arg("--help").output().unwrap();
+    let help = String::from_utf8_lossy(&help.stdout);
+    assert!(help.contains("--no-footer"), "{help}");
+
+    let r = record(
+        "nofoot",
+        "two_module_arm.toml",
+        1.5,
+        1000.0,
+        &["--no-footer"],
+    );
+    assert_eq!(stream_footer(&r.rrd), None, "a footer despite --no-footer");
+    let (code, text) = rerun_verify(&r.rrd, &[]);
+    assert_ne!(
+        code, 0,
+        "rerun rrd verify passed a file without footer:\n{text}"
+    );
+    assert!(text.contains("Missing RRD footer"), "{text}");
+    let (code, text) = rerun_verify(&r.rrd, &["--check-footers", "false"]);
+    assert_eq!(code, 0, "the chunks themselves must verify:\n{text}");
+    python_footer_checks(&r.rrd, "none");
     let _ = std::fs::remove_dir_all(&r.dir);
 }
 
@@ -279,6 +417,8 @@ fn streams_to_a_running_viewer_and_saves_at_once() {
     let _ = viewer.wait();
     python_checks(&r.rrd, &r.published, &r.summary_path);
     python_checks(&received, &r.published, &r.summary_path);
+    // Saved next to a viewer stream (rerun's MultiSink): the file still gets its footer.
+    assert_complete_with_footer(&r.rrd);
     let _ = std::fs::remove_dir_all(&r.dir);
     let _ = std::fs::remove_dir_all(&vdir);
 }
