@@ -43,6 +43,12 @@ struct Args {
     /// Largest |Δθ| or |Δφ| across a driver restart that counts as no jump [rad].
     #[arg(long, default_value_t = 0.05)]
     max_jump_rad: f64,
+    /// Run only this trial of the seed's sequence (the same faults at the same times).
+    #[arg(long)]
+    only: Option<u32>,
+    /// Where the launch output of a trial with a problem is written.
+    #[arg(long, default_value = "/tmp")]
+    log_dir: PathBuf,
 }
 
 /// xorshift64*: a fixed, dependency-free generator, so a seed reproduces a schedule.
@@ -190,9 +196,14 @@ struct Outcome {
     restarts_checked: usize,
 }
 
-fn run_trial(args: &Args, bin: &Path, i: u32, rng: &mut Rng) -> Result<Outcome> {
+/// One trial; `None` when `--only` skips it (its schedule is drawn all the same).
+fn run_trial(args: &Args, bin: &Path, i: u32, rng: &mut Rng) -> Result<Option<Outcome>> {
     let spec = pbt_model::load(&args.config)?;
     let n = spec.n_units();
+    let plan = schedule(rng, n, args.duration);
+    if args.only.is_some_and(|o| o != i) {
+        return Ok(None);
+    }
     let ns_name = format!("soak{}-{i}", args.seed);
     let ns = Namespace::new(&ns_name)?;
     let rec = std::env::temp_dir().join(format!("pbt-soak-{}-{i}.rrd", std::process::id()));
@@ -246,7 +257,7 @@ fn run_trial(args: &Args, bin: &Path, i: u32, rng: &mut Rng) -> Result<Outcome> 
         .map(|k| Ok(node.subscriber(&ns.module_state(k)?)?))
         .collect::<Result<Vec<_>>>()?;
     let mut samples: Vec<Vec<Sample>> = (0..n).map(|_| Vec::new()).collect();
-    let plan = schedule(rng, n, args.duration);
+
     let faults: Vec<String> = plan.iter().map(|(_, f)| f.label()).collect();
     let start = Instant::now();
     let mut next = 0;
@@ -426,12 +437,23 @@ fn run_trial(args: &Args, bin: &Path, i: u32, rng: &mut Rng) -> Result<Outcome> 
             }
         }
     }
-    Ok(Outcome {
+    if !problems.is_empty() {
+        let log = args.log_dir.join(format!("pbt-soak-{}-{i}.log", args.seed));
+        let text: String = t
+            .seen
+            .iter()
+            .map(|(at, l)| format!("{:>8.3} {l}\n", at.duration_since(start).as_secs_f64()))
+            .collect();
+        if std::fs::write(&log, text).is_ok() {
+            problems.push(format!("launch output in {}", log.display()));
+        }
+    }
+    Ok(Some(Outcome {
         faults,
         problems,
         max_jump,
         restarts_checked,
-    })
+    }))
 }
 
 fn main() -> Result<()> {
@@ -447,12 +469,14 @@ fn main() -> Result<()> {
         );
     }
     let mut rng = Rng(args.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
-    let (mut clean, mut jumps, mut restarts) = (0, 0.0f64, 0);
+    let (mut clean, mut jumps, mut restarts, mut ran) = (0, 0.0f64, 0, 0u32);
     let mut kinds: BTreeMap<String, u32> = BTreeMap::new();
     let t0 = Instant::now();
     for i in 0..args.trials {
         match run_trial(&args, &bin, i, &mut rng) {
-            Ok(o) => {
+            Ok(None) => {}
+            Ok(Some(o)) => {
+                ran += 1;
                 for f in &o.faults {
                     let kind = f
                         .split(" module")
@@ -479,18 +503,20 @@ fn main() -> Result<()> {
                     }
                 );
             }
-            Err(e) => println!("trial {i:>3}: PROBLEM: {e:#}"),
+            Err(e) => {
+                ran += 1;
+                println!("trial {i:>3}: PROBLEM: {e:#}");
+            }
         }
     }
     println!(
-        "{clean}/{} trials clean in {:.0} s (seed {}); faults: {}; {restarts} driver restarts checked, largest jump {:.4} rad",
-        args.trials,
+        "{clean}/{ran} trials clean in {:.0} s (seed {}); faults: {}; {restarts} driver restarts checked, largest jump {:.4} rad",
         t0.elapsed().as_secs_f64(),
         args.seed,
         kinds.iter().map(|(k, n)| format!("{k} ×{n}")).collect::<Vec<_>>().join(", "),
         jumps
     );
-    if clean == args.trials {
+    if clean == ran {
         Ok(())
     } else {
         std::process::exit(1)

@@ -4,9 +4,15 @@ use crate::process;
 use crate::{namespace_files, ProcessSummary, Summary};
 use std::time::{Duration, Instant};
 
+/// How long the logger may take to finish its recording after SIGTERM (8 modules with every
+/// topic in a debug build took 14.7 s to write the backlog and the footer).
+pub const LOGGER_GRACE: Duration = Duration::from_secs(60);
+
 impl crate::Launch {
     /// Stops everything in reverse start order (the logger, started first, ends last): SIGTERM,
-    /// then SIGKILL after `grace`; checks that the namespace left nothing in shared memory.
+    /// then SIGKILL after `grace` (the logger gets [`LOGGER_GRACE`] at least: it writes the
+    /// recording's backlog and footer, and nothing waits on it for safety); checks that the
+    /// namespace left nothing in shared memory.
     pub fn shutdown(mut self, grace: Duration) -> Summary {
         let order: Vec<usize> = (0..self.procs.len()).rev().collect();
         for i in order {
@@ -15,6 +21,15 @@ impl crate::Launch {
             };
             process::signal(&child, libc::SIGTERM);
             let t0 = Instant::now();
+            let grace = if self.procs[i]
+                .spec
+                .program
+                .ends_with(crate::ProcessKind::Logger.program())
+            {
+                grace.max(LOGGER_GRACE)
+            } else {
+                grace
+            };
             let status = loop {
                 if let Ok(Some(s)) = child.try_wait() {
                     break Some(s);
