@@ -181,12 +181,24 @@ fn kill9(pid: u32) {
     }
 }
 
+/// `close_range` flag: mark the descriptors close-on-exec instead of closing them now (Linux 5.11).
+const CLOSE_RANGE_CLOEXEC: u32 = 1 << 2;
+
 fn pbt(bin: &Path, args: &[&str]) -> std::process::Output {
-    Command::new(bin.join("pbt"))
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .unwrap_or_else(|e| panic!("pbt: {e}"))
+    use std::os::unix::process::CommandExt as _;
+    let mut cmd = Command::new(bin.join("pbt"));
+    cmd.args(args).stdin(Stdio::null());
+    // This process holds an iceoryx2 node: its descriptors must not leak into the command (an
+    // inherited copy made `pbt estop` miss the module states, see the launcher's `spawn`).
+    #[allow(unsafe_code)]
+    // SAFETY: close_range between fork and exec is a plain syscall, async-signal-safe.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, CLOSE_RANGE_CLOEXEC);
+            Ok(())
+        });
+    }
+    cmd.output().unwrap_or_else(|e| panic!("pbt: {e}"))
 }
 
 struct Outcome {

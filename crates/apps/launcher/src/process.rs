@@ -22,13 +22,16 @@ pub struct ProcessSpec {
     pub heartbeats: bool,
 }
 
+/// `close_range` flag: mark the descriptors close-on-exec instead of closing them (Linux 5.11).
+const CLOSE_RANGE_CLOEXEC: libc::c_uint = 1 << 2;
+
 /// Starts `spec` as a child bound to the launcher's life.
 pub fn spawn(spec: &ProcessSpec) -> std::io::Result<Child> {
     let parent = std::process::id() as libc::pid_t;
     let mut cmd = Command::new(&spec.program);
     cmd.args(&spec.args).stdin(Stdio::null());
     // SAFETY: the closure runs between fork and exec and only calls async-signal-safe functions
-    // (prctl, getppid, setpgid, _exit), touching no memory of the parent.
+    // (prctl, getppid, setpgid, close_range, _exit), touching no memory of the parent.
     unsafe {
         cmd.pre_exec(move || {
             if libc::prctl(
@@ -48,6 +51,10 @@ pub fn spawn(spec: &ProcessSpec) -> std::io::Result<Child> {
             if libc::setpgid(0, 0) != 0 {
                 return Err(std::io::Error::last_os_error());
             }
+            // The launcher's own iceoryx2 node keeps descriptors open that are not
+            // close-on-exec; a child must not inherit them (an inherited copy made a child's
+            // subscribers miss samples). Mark every descriptor above stderr close-on-exec.
+            libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, CLOSE_RANGE_CLOEXEC);
             Ok(())
         });
     }
@@ -80,5 +87,45 @@ fn signal_name(s: i32) -> &'static str {
         libc::SIGSEGV => " (SIGSEGV)",
         libc::SIGABRT => " (SIGABRT)",
         _ => "",
+    }
+}
+
+#[cfg(test)]
+mod fd_tests {
+    use super::*;
+
+    #[test]
+    #[allow(unsafe_code)]
+    fn a_child_inherits_no_descriptor_of_the_launcher() {
+        // A descriptor without close-on-exec, as iceoryx2 leaves some.
+        let path = std::ffi::CString::new("/dev/null").unwrap();
+        // SAFETY: open(2) with a valid path; the descriptor is closed below.
+        let opened = unsafe { libc::open(path.as_ptr(), libc::O_RDONLY) };
+        assert!(opened > 2);
+        // Moved high, away from what the child opens itself (`ls` reads /proc/self/fd at 3).
+        // SAFETY: dup2 onto a free number; both are closed below.
+        let fd = unsafe { libc::dup2(opened, 57) };
+        assert_eq!(fd, 57);
+        let out = std::env::temp_dir().join(format!("pbt-fd-test-{}", std::process::id()));
+        let spec = ProcessSpec {
+            name: "fds".into(),
+            program: "/bin/sh".into(),
+            args: vec!["-c".into(), format!("ls /proc/self/fd > {}", out.display())],
+            heartbeats: false,
+        };
+        let mut child = spawn(&spec).unwrap();
+        assert!(child.wait().unwrap().success());
+        let listed = std::fs::read_to_string(&out).unwrap();
+        let _ = std::fs::remove_file(&out);
+        // SAFETY: our own descriptor.
+        unsafe {
+            libc::close(fd);
+            libc::close(opened);
+        }
+        let fds: Vec<i32> = listed
+            .lines()
+            .filter_map(|l| l.trim().parse().ok())
+            .collect();
+        assert!(!fds.contains(&fd), "the child got descriptor {fd}: {fds:?}");
     }
 }
