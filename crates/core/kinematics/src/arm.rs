@@ -206,9 +206,22 @@ impl Arm {
         q: &[f64],
         modes: &ModeString,
     ) -> Result<Vec<NamedFrame>, KinematicsError> {
+        let mut out = Vec::with_capacity(8 * self.spec.n_units() + 8);
+        self.frames_into(q, modes, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Arm::frames`] into a buffer the caller keeps (cleared first), so hot loops such as
+    /// collision checks run without allocating once it has grown.
+    pub fn frames_into(
+        &self,
+        q: &[f64],
+        modes: &ModeString,
+        out: &mut Vec<NamedFrame>,
+    ) -> Result<(), KinematicsError> {
         self.check(q, modes)?;
-        struct Frames(Vec<NamedFrame>);
-        impl Visit for Frames {
+        struct Frames<'a>(&'a mut Vec<NamedFrame>);
+        impl Visit for Frames<'_> {
             const GEOMETRY: bool = true;
             fn frame(&mut self, unit: usize, name: FrameName, pose: &Pose) {
                 self.0.push(NamedFrame {
@@ -218,9 +231,9 @@ impl Arm {
                 });
             }
         }
-        let mut v = Frames(Vec::with_capacity(8 * self.spec.n_units() + 8));
-        self.walk(q, modes.modes(), &mut v);
-        Ok(v.0)
+        out.clear();
+        self.walk(q, modes.modes(), &mut Frames(out));
+        Ok(())
     }
 
     /// The straight link pieces (motors, half-links or scissor rods, host links, tool).
