@@ -65,7 +65,7 @@ pub fn point_aabb_sq(p: &V3, lo: &V3, hi: &V3) -> f64 {
 /// Along `p(t) = a + t (b − a)` the squared distance is a sum of per-axis terms, each zero inside
 /// the axis' slab and a square outside: piecewise quadratic between the parameters where the
 /// segment crosses a slab plane, and convex. Each piece is minimised analytically, in order,
-/// stopping at the piece whose own minimum lies inside it.
+/// until the pieces' minima start to rise (or a piece lies inside the box: 0).
 #[inline]
 pub fn segment_aabb_sq(a: &V3, b: &V3, lo: &V3, hi: &V3) -> f64 {
     let d = b - a;
@@ -109,10 +109,19 @@ pub fn segment_aabb_sq(a: &V3, b: &V3, lo: &V3, hi: &V3) -> f64 {
             qa += d[i] * d[i];
             qb += c * d[i];
         }
-        let free_min = if qa > 0.0 { -qb / qa } else { t0 };
-        let t = free_min.clamp(t0, t1);
-        best = best.min(point_aabb_sq(&(a + d * t), lo, hi));
-        if free_min < t1 || best == 0.0 {
+        // qa = 0: constant on the piece (only axes the segment does not move along are outside).
+        let t = if qa > 0.0 {
+            (-qb / qa).clamp(t0, t1)
+        } else {
+            tm
+        };
+        let here = point_aabb_sq(&(a + d * t), lo, hi);
+        // Convex: once a piece's minimum is above the best so far, the rest only rise.
+        if here > best {
+            break;
+        }
+        best = here;
+        if best == 0.0 {
             break;
         }
     }
@@ -240,6 +249,9 @@ mod tests {
             segment_aabb(&v(-1.0, 0.5, 0.5), &v(2.0, 0.5, 0.5), &lo, &hi),
             0.0
         );
+        // Vertical, beside the edge x = y = 0 (only z moves: the other axes' terms are flat).
+        let d = segment_aabb(&v(-0.5, -0.5, 0.2), &v(-0.5, -0.5, 0.8), &lo, &hi);
+        assert!((d - 0.5f64.sqrt()).abs() < 1e-15, "{d}");
         // Degenerate segment: a point.
         assert_eq!(
             segment_aabb(&v(0.5, 0.5, 3.0), &v(0.5, 0.5, 3.0), &lo, &hi),
