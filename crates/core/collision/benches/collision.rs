@@ -173,6 +173,23 @@ fn summary() {
             .map_or(0, |c| c.len());
     });
     println!("    of which FK of all frames + capsules: {frames:.1} ns");
+    // The machine's load at the moment: FK alone, to compare with the kinematics bench's numbers.
+    let mut buf = Vec::new();
+    let fk_frames = time_ns(200_000, |_| {
+        sink += model
+            .arm()
+            .frames_into(black_box(&folded), &pp, &mut buf)
+            .map_or(0, |_| buf.len());
+    });
+    let fk_ee = time_ns(200_000, |_| {
+        sink += model
+            .arm()
+            .ee(black_box(&folded), &pp)
+            .map_or(0, |p| p.len());
+    });
+    println!(
+        "    FK alone (pbt-kinematics): all frames {fk_frames:.1} ns, end effector {fk_ee:.1} ns"
+    );
 
     let ps = pairs();
     let worst = ps
