@@ -111,16 +111,7 @@ fn killed_driver_is_restarted_and_the_arm_state_is_continuous() {
         ],
     );
     l.wait_for("all 5 processes ready");
-    let pid = |l: &Launcher, name: &str| {
-        Launcher::pid_of(
-            l.seen
-                .iter()
-                .rev()
-                .find(|s| s.contains(&format!("ready  {name} ")))
-                .expect("ready line"),
-        )
-    };
-    let (d1, d2) = (pid(&l, "driver-1"), pid(&l, "driver-2"));
+    let (d1, d2) = (l.ready_pid("driver-1"), l.ready_pid("driver-2"));
     l.wait_for("task   2/2 hold");
     let before = module_theta(&ns, 2);
     assert!(
@@ -401,13 +392,7 @@ fn pbt_estop_latches_and_clears_every_module() {
         assert_ne!(flags(m) & 64, 0, "module {m} shows ESTOP (bit 6)");
     }
     // A driver host killed while e-stopped comes back e-stopped.
-    let d1 = Launcher::pid_of(
-        l.seen
-            .iter()
-            .rev()
-            .find(|s| s.contains("ready  driver-1 "))
-            .expect("ready line"),
-    );
+    let d1 = l.ready_pid("driver-1");
     kill9(d1);
     l.wait_for("driver-1 restarts with its e-stop latched");
     l.wait_for("restarted driver-1");
@@ -466,18 +451,9 @@ fn a_hung_process_gets_sigterm_first_then_sigkill_and_is_restarted() {
         ],
     );
     l.wait_for("all 5 processes ready");
-    let pid = |l: &Launcher, name: &str| {
-        Launcher::pid_of(
-            l.seen
-                .iter()
-                .rev()
-                .find(|s| s.contains(&format!("ready  {name} ")))
-                .expect("ready line"),
-        )
-    };
     // A stopped driver host is alive but silent. Let it go on after the SIGTERM: it handles it
     // and stops in order (exit code 0), which still counts as a failure and is restarted.
-    let d1 = pid(&l, "driver-1");
+    let d1 = l.ready_pid("driver-1");
     signal(d1, "-STOP");
     let hung = l.wait_for("hung   driver-1");
     assert!(
@@ -494,8 +470,8 @@ fn a_hung_process_gets_sigterm_first_then_sigkill_and_is_restarted() {
     );
     l.wait_for("restarted driver-1");
     // A stopped process cannot act on SIGTERM: SIGKILL follows after stop_grace_s.
-    let k = pid(&l, "kinematics");
-    let d2 = pid(&l, "driver-2");
+    let k = l.ready_pid("kinematics");
+    let d2 = l.ready_pid("driver-2");
     signal(k, "-STOP");
     l.wait_for("hung   kinematics");
     l.wait_for("kill   kinematics");
@@ -538,13 +514,7 @@ fn restarts_back_off_and_the_launch_gives_up_after_max_restarts() {
     l.wait_for("all 5 processes ready");
     let mut waits = Vec::new();
     for n in 0..3 {
-        let pid = Launcher::pid_of(
-            l.seen
-                .iter()
-                .rev()
-                .find(|s| s.contains("ready  kinematics "))
-                .expect("ready line"),
-        );
+        let pid = l.ready_pid("kinematics");
         kill9(pid);
         let ended = l.wait_for("ended  kinematics");
         if n == 2 {

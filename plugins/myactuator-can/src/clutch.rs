@@ -109,15 +109,18 @@ impl ClutchSensor {
     }
 }
 
-/// Reads a GPIO level (`0` or `1` in the file).
+/// Reads a GPIO level (`0` or `1` in the file) into a stack buffer: it runs every cycle of the
+/// driver loop, so it allocates nothing unless the file holds something else.
 pub(crate) fn read_gpio(path: &std::path::Path) -> std::io::Result<bool> {
-    let text = std::fs::read_to_string(path)?;
-    match text.trim() {
-        "0" => Ok(false),
-        "1" => Ok(true),
+    use std::io::Read as _;
+    let mut buf = [0u8; 8];
+    let n = std::fs::File::open(path)?.read(&mut buf)?;
+    match buf[..n].trim_ascii() {
+        b"0" => Ok(false),
+        b"1" => Ok(true),
         other => Err(std::io::Error::new(
             std::io::ErrorKind::InvalidData,
-            format!("expected 0 or 1, read {other:?}"),
+            format!("expected 0 or 1, read {:?}", String::from_utf8_lossy(other)),
         )),
     }
 }

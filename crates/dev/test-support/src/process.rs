@@ -128,6 +128,18 @@ impl Launcher {
         (code, self.seen.join("\n"))
     }
 
+    /// The pid of process `name` from its newest `ready` line so far (a restart's replaces it).
+    pub fn ready_pid(&self, name: &str) -> u32 {
+        let needle = format!("ready  {name} ");
+        let line = self
+            .seen
+            .iter()
+            .rev()
+            .find(|s| s.contains(&needle))
+            .unwrap_or_else(|| panic!("no ready line for {name}:\n{}", self.seen.join("\n")));
+        Self::pid_of(line)
+    }
+
     /// The pid of a process from its `ready` line (`  ready  driver-1     pid 1234 …`).
     pub fn pid_of(line: &str) -> u32 {
         line.split("pid")

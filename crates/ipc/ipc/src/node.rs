@@ -108,21 +108,9 @@ fn private_dir(ns: &Namespace, dir: &std::path::Path) -> Result<(), NodeError> {
 #[allow(unsafe_code)]
 fn restrict_management_segment(ns: &Namespace, config: &Config) -> Result<(), NodeError> {
     use std::os::unix::fs::{MetadataExt, PermissionsExt};
-    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
-    let suffix =
-        String::from_utf8_lossy(config.global.node.global_mgmt_suffix.as_bytes()).into_owned();
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-        return Ok(());
-    };
     // SAFETY: geteuid has no preconditions.
     let euid = unsafe { libc::geteuid() };
-    for e in entries.flatten() {
-        let name = e.file_name();
-        let name = name.to_string_lossy();
-        if !(name.starts_with(&prefix) && name.ends_with(&suffix)) {
-            continue;
-        }
-        let path = e.path();
+    for path in crate::sweep::management_segments(config) {
         let Ok(md) = std::fs::symlink_metadata(&path) else {
             continue;
         };

@@ -239,6 +239,19 @@ pub(crate) fn remove_orphans_of_dead_node(config: &Config, node_id: u128) {
 /// iceoryx2 keeps one persistent segment per domain (a counter for node ids, `…global_mgmt`)
 /// that outlives every node. Node ids also contain the pid and the creation time, so removing
 /// the counter when no node of the domain exists is harmless; it keeps `/dev/shm` clean.
+/// The domain's node counter in shared memory (`/dev/shm/<prefix>…<global_mgmt_suffix>`).
+pub(crate) fn management_segments(config: &Config) -> Vec<PathBuf> {
+    let prefix = prefix(config);
+    let suffix = text(config.global.node.global_mgmt_suffix.as_bytes());
+    domain_files(Path::new(SHM_DIR), &prefix)
+        .into_iter()
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().ends_with(&suffix))
+        })
+        .collect()
+}
+
 pub(crate) fn release_domain_if_unused(config: &Config) {
     let mut any = false;
     let listed = iceoryx2::node::Node::<ipc::Service>::list(config, |_| {
@@ -248,18 +261,8 @@ pub(crate) fn release_domain_if_unused(config: &Config) {
     if listed.is_err() || any {
         return;
     }
-    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
-    let suffix =
-        String::from_utf8_lossy(config.global.node.global_mgmt_suffix.as_bytes()).into_owned();
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-        return;
-    };
-    for entry in entries.flatten() {
-        let name = entry.file_name();
-        let name = name.to_string_lossy();
-        if name.starts_with(&prefix) && name.ends_with(&suffix) {
-            let _ = std::fs::remove_file(entry.path());
-        }
+    for path in management_segments(config) {
+        let _ = std::fs::remove_file(path);
     }
     // The arm's private root, if iceoryx2 left only empty folders in it.
     let root = PathBuf::from(text(config.global.root_path().as_bytes()));

@@ -297,6 +297,26 @@ impl State {
     }
 }
 
+/// Why a command is not followed.
+#[derive(Debug, Clone, Copy, thiserror::Error)]
+enum Refusal {
+    #[error("addressed to module {0}")]
+    OtherModule(u16),
+    #[error("its sequence went back (after {previous})")]
+    Backward { previous: u64 },
+    #[error(
+        "from source {origin:032x}, but module {module} follows {locked:032x} \
+         (hand over with `pbt driver release --module {module}`)"
+    )]
+    OtherSource {
+        origin: u128,
+        locked: u128,
+        module: usize,
+    },
+    #[error(transparent)]
+    Stamp(crate::control::Dropped),
+}
+
 /// The loop's IPC ports.
 struct Ports {
     state: Publisher<ModuleState>,
@@ -360,12 +380,12 @@ impl State {
                 self.ctl.note_gap();
             }
             if usize::from(c.module) != k {
-                self.drop_command(format!("addressed to module {}", c.module));
+                self.drop_command(Refusal::OtherModule(c.module));
                 continue;
             }
             let taken = self
                 .admit(ports, c.origin_id(), c.status())
-                .and_then(|()| self.ctl.on_command(&c, now).map_err(|d| d.to_string()));
+                .and_then(|()| self.ctl.on_command(&c, now).map_err(Refusal::Stamp));
             match taken {
                 Ok(()) => self.dropping = false,
                 Err(why) => self.drop_command(why),
@@ -389,7 +409,7 @@ impl State {
     /// locks the module; another one is refused while the locked one is still registered at the
     /// topic, and takes over once it is gone (its process ended or was cleaned away after a
     /// crash) or after an explicit release through the driver service.
-    fn admit(&mut self, ports: &Ports, origin: u128, status: SeqStatus) -> Result<(), String> {
+    fn admit(&mut self, ports: &Ports, origin: u128, status: SeqStatus) -> Result<(), Refusal> {
         match self.source {
             None => {
                 self.source = Some(origin);
@@ -397,16 +417,16 @@ impl State {
             }
             Some(s) if s == origin => {
                 if let SeqStatus::Restarted { previous } = status {
-                    return Err(format!("its sequence went back (after {previous})"));
+                    return Err(Refusal::Backward { previous });
                 }
             }
             Some(s) => {
                 if ports.commands.has_publisher(s) {
-                    return Err(format!(
-                        "from source {origin:032x}, but module {} follows {s:032x} \
-                         (hand over with `pbt driver release --module {}`)",
-                        self.module, self.module
-                    ));
+                    return Err(Refusal::OtherSource {
+                        origin,
+                        locked: s,
+                        module: self.module,
+                    });
                 }
                 self.source = Some(origin);
                 self.say(&format!(
@@ -417,8 +437,9 @@ impl State {
         Ok(())
     }
 
-    /// Counts a command that is not followed; the first of a run is reported.
-    fn drop_command(&mut self, why: String) {
+    /// Counts a command that is not followed; the first of a run is reported (only then is
+    /// the reason formatted: a stream of refused commands allocates nothing in the loop).
+    fn drop_command(&mut self, why: Refusal) {
         self.dropped += 1;
         self.ctl.note_dropped();
         if !self.dropping {
