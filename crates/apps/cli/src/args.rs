@@ -46,6 +46,9 @@ pub enum Command {
     Hz(crate::ipc::HzArgs),
     /// List the arm's nodes: alive, dead, cleaned up.
     Nodes(crate::ipc::NodesArgs),
+    /// Workspace analysis among obstacles (the paper's Fig. 8): reachable points, voxels,
+    /// connected components, region counts, manipulability; tables, JSON, PNG, rerun.
+    Workspace(crate::workspace::WorkspaceArgs),
 }
 
 #[derive(Debug, Args, Clone)]

@@ -5,7 +5,9 @@ mod driver;
 mod ipc;
 mod kin;
 mod launch;
+mod plot;
 mod torque;
+mod workspace;
 
 use clap::Parser;
 use std::process::ExitCode;
@@ -49,5 +51,6 @@ fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
         C::Echo(a) => ipc::echo(&a),
         C::Hz(a) => ipc::hz(&a),
         C::Nodes(a) => ipc::nodes(&a),
+        C::Workspace(a) => workspace::workspace(&a),
     }
 }

@@ -30,11 +30,13 @@ mod bvh;
 mod capsules;
 pub mod distance;
 mod error;
+mod ik;
 mod model;
 mod obstacle;
 
 pub use capsules::{ArmCapsule, Piece, PieceKind, ScissorModel};
 pub use error::CollisionError;
+pub use ik::{ClearIkError, ClearIkOptions, ClearSolution};
 pub use model::{
     Checker, Clearance, CollisionModel, Contact, ModelOptions, SelfClearance, SelfContact,
     UR5_LINK_RADII,

@@ -207,9 +207,20 @@ impl Checker<'_> {
         q: &[f64],
         modes: &ModeString,
     ) -> Result<Option<Contact>, KinematicsError> {
+        self.collides_where(q, modes, |_| true)
+    }
+
+    /// [`Checker::collides`] for the pieces `keep` accepts, e.g. only the host arm's links
+    /// (`|p| matches!(p.kind, PieceKind::HostLink(_))`) for the host alone.
+    pub fn collides_where(
+        &mut self,
+        q: &[f64],
+        modes: &ModeString,
+        keep: impl Fn(&Piece) -> bool,
+    ) -> Result<Option<Contact>, KinematicsError> {
         self.capsules(q, modes)?;
         let m = self.model;
-        for c in &self.capsules {
+        for c in self.capsules.iter().filter(|c| keep(&c.piece)) {
             let reach = capsule_box(c, c.radius);
             let mut hit = None;
             m.bvh.walk(

@@ -38,6 +38,7 @@ fn scene(count: usize, seed: u64) -> Scene {
         capsule_radius: Some(0.03),
         objects,
         regions: Vec::new(),
+        nominals: Vec::new(),
         source: None,
     }
 }

@@ -251,42 +251,52 @@ impl Arm {
         Ok(v.0)
     }
 
+    /// The host arm's DH chain up to its flange (DH frame 6, before the mount), joints 0–5.
+    #[inline]
+    pub(crate) fn walk_host<V: Visit>(h: &pbt_model::HostArm, q: &[f64], v: &mut V) -> Pose {
+        let mut pose = Pose::identity();
+        let mut j = 0;
+        for k in 0..6 {
+            v.joint(
+                j,
+                JointAxis::Revolute {
+                    origin: pose.p,
+                    axis: pose.z(),
+                },
+            );
+            let start = pose.p;
+            pose.rz(q[j]);
+            pose.tz(h.dh.d[k]);
+            let elbow = pose.p;
+            pose.tx(h.dh.a[k]);
+            pose.rx(h.dh.alpha[k]);
+            if V::GEOMETRY {
+                for (a, b) in [(start, elbow), (elbow, pose.p)] {
+                    if (b - a).norm() > 1e-9 {
+                        v.segment(Segment {
+                            unit: 0,
+                            kind: SegmentKind::HostLink,
+                            a,
+                            b,
+                            radius: 0.045,
+                        });
+                    }
+                }
+                v.frame(0, FrameName::Host(k as u8 + 1), &pose);
+            }
+            j += 1;
+        }
+        pose
+    }
+
     /// The one forward pass everything else is built on. Inputs are checked by the caller.
     #[inline]
     pub(crate) fn walk<V: Visit>(&self, q: &[f64], modes: &[Mode], v: &mut V) -> Pose {
         let mut pose = Pose::identity();
         let mut j = 0;
         if let Some(h) = &self.spec.host {
-            for k in 0..6 {
-                v.joint(
-                    j,
-                    JointAxis::Revolute {
-                        origin: pose.p,
-                        axis: pose.z(),
-                    },
-                );
-                let start = pose.p;
-                pose.rz(q[j]);
-                pose.tz(h.dh.d[k]);
-                let elbow = pose.p;
-                pose.tx(h.dh.a[k]);
-                pose.rx(h.dh.alpha[k]);
-                if V::GEOMETRY {
-                    for (a, b) in [(start, elbow), (elbow, pose.p)] {
-                        if (b - a).norm() > 1e-9 {
-                            v.segment(Segment {
-                                unit: 0,
-                                kind: SegmentKind::HostLink,
-                                a,
-                                b,
-                                radius: 0.045,
-                            });
-                        }
-                    }
-                    v.frame(0, FrameName::Host(k as u8 + 1), &pose);
-                }
-                j += 1;
-            }
+            pose = Self::walk_host(h, q, v);
+            j = 6;
             pose = pose.then(&Pose::from_isometry(&h.mount));
         }
         for (i, (u, mode)) in self.spec.units.iter().zip(modes).enumerate() {

@@ -55,6 +55,25 @@ impl Visit for JjtSums {
     }
 }
 
+impl JjtSums {
+    fn new() -> Self {
+        JjtSums {
+            a: Matrix3::zeros(),
+            c: Matrix3::zeros(),
+            b: Matrix3::zeros(),
+            direct: Matrix3::zeros(),
+        }
+    }
+
+    /// `J Jᵀ` at the point `p` the translational Jacobian is taken at.
+    #[inline]
+    fn jjt(&self, p: &Vector3<f64>) -> Matrix3<f64> {
+        let p = p.cross_matrix();
+        let pc = p * self.c;
+        p * self.a * p.transpose() + pc + pc.transpose() + self.b + self.direct
+    }
+}
+
 /// Translational manipulability `w = sqrt(det(J Jᵀ))` of a 3×n Jacobian (0 when rank < 3).
 pub fn manipulability_of(jjt: &Matrix3<f64>) -> f64 {
     jjt.determinant().max(0.0).sqrt()
@@ -84,17 +103,49 @@ impl Arm {
     /// End-effector pose and `J Jᵀ` (3×3) in one forward pass, without forming J.
     #[inline]
     pub(crate) fn ee_and_jjt(&self, q: &[f64], modes: &[Mode]) -> (Pose, Matrix3<f64>) {
-        let mut v = JjtSums {
-            a: Matrix3::zeros(),
-            c: Matrix3::zeros(),
-            b: Matrix3::zeros(),
-            direct: Matrix3::zeros(),
-        };
+        let mut v = JjtSums::new();
         let pose = self.walk(q, modes, &mut v);
-        let p = pose.p.cross_matrix();
-        let pc = p * v.c;
-        let jjt = p * v.a * p.transpose() + pc + pc.transpose() + v.b + v.direct;
-        (pose, jjt)
+        (pose, v.jjt(&pose.p))
+    }
+
+    /// End-effector position and its manipulability in one forward pass (what workspace
+    /// sampling needs per sample).
+    pub fn ee_and_manipulability(
+        &self,
+        q: &[f64],
+        modes: &ModeString,
+    ) -> Result<(Vector3<f64>, f64), KinematicsError> {
+        self.check(q, modes)?;
+        let (pose, jjt) = self.ee_and_jjt(q, modes.modes());
+        Ok((pose.p, manipulability_of(&jjt)))
+    }
+
+    /// The host arm alone: its flange origin (DH frame 6) and the manipulability of the 6 host
+    /// joints there; `None` without a host arm. `q` starts with the host joints (the rest is
+    /// ignored).
+    pub fn host_flange_and_manipulability(
+        &self,
+        q: &[f64],
+    ) -> Result<Option<(Vector3<f64>, f64)>, KinematicsError> {
+        let Some(h) = &self.spec().host else {
+            return Ok(None);
+        };
+        if q.len() < 6 {
+            return Err(KinematicsError::JointCount {
+                got: q.len(),
+                expected: 6,
+                layout: "[q1, …, q6] of the host arm".into(),
+            });
+        }
+        if let Some((index, value)) = q[..6].iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(KinematicsError::NonFinite {
+                index,
+                value: *value,
+            });
+        }
+        let mut v = JjtSums::new();
+        let pose = Self::walk_host(h, q, &mut v);
+        Ok(Some((pose.p, manipulability_of(&v.jjt(&pose.p)))))
     }
 
     /// Translational Jacobian `∂p_ee/∂q` (3×n).

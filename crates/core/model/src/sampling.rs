@@ -12,6 +12,18 @@ impl SplitMix64 {
         SplitMix64 { state: seed }
     }
 
+    /// Output `k` (1-based) of the stream seeded with `seed`, without drawing the ones before
+    /// (`state_k = seed + k·golden`): sample-major draws can then be split across threads.
+    pub fn output_at(seed: u64, k: u64) -> u64 {
+        SplitMix64::new(seed.wrapping_add(k.wrapping_sub(1).wrapping_mul(0x9E37_79B9_7F4A_7C15)))
+            .next_u64()
+    }
+
+    /// Uniform `k` (1-based) in [0, 1), the same as the `k`-th [`SplitMix64::next_f64`].
+    pub fn uniform_at(seed: u64, k: u64) -> f64 {
+        (Self::output_at(seed, k) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
     /// Next 64-bit output.
     pub fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -63,6 +75,19 @@ mod tests {
         assert_eq!(r.next_u64(), 0xE220_A839_7B1D_CDAF);
         assert_eq!(r.next_u64(), 0x6E78_9E6A_A1B9_65F4);
         assert_eq!(r.next_u64(), 0x06C4_5D18_8009_454F);
+    }
+
+    #[test]
+    fn random_access_matches_the_stream() {
+        for seed in [0, 20240607, u64::MAX] {
+            let mut r = SplitMix64::new(seed);
+            for k in 1..=1000 {
+                let x = r.next_u64();
+                assert_eq!(SplitMix64::output_at(seed, k), x, "seed {seed}, k {k}");
+            }
+            let mut r = SplitMix64::new(seed);
+            assert_eq!(SplitMix64::uniform_at(seed, 1), r.next_f64());
+        }
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Scene files: TOML with `[[object]]` and `[[region]]` tables, errors naming file, line, field.
 
-use crate::shape::{Aabb, Object, Region, Scene, Shape};
+use crate::shape::{Aabb, Nominal, Object, Region, Scene, Shape};
 use nalgebra::{Point3, Vector3};
 use pbt_model::{isometry_xyz_rpy, parse_as, ConfigError};
 use serde::Deserialize;
@@ -18,6 +18,16 @@ struct RawScene {
     objects: Vec<Spanned<RawObject>>,
     #[serde(default, rename = "region")]
     regions: Vec<Spanned<RawRegion>>,
+    #[serde(default, rename = "nominal")]
+    nominals: Vec<Spanned<RawNominal>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawNominal {
+    name: Spanned<String>,
+    q: Vec<f64>,
+    spread: Vec<f64>,
 }
 
 #[derive(Deserialize)]
@@ -344,6 +354,39 @@ pub fn parse(text: &str, path: impl AsRef<Path>) -> Result<Scene, ConfigError> {
         };
         regions.push(Region { name, boxes });
     }
+    let mut names = HashSet::new();
+    let mut nominals = Vec::with_capacity(raw.nominals.len());
+    for spanned in raw.nominals {
+        let start = spanned.span().start;
+        let n = spanned.into_inner();
+        let name = n.name.get_ref().clone();
+        if !names.insert(name.clone()) {
+            let reason = "another nominal configuration has this name".to_string();
+            return Err(invalid(n.name.span().start, "nominal.name".into(), reason));
+        }
+        let label = format!("nominal \"{name}\"");
+        let reason = if n.q.len() != n.spread.len() {
+            Some(format!(
+                "`q` has {} values and `spread` {}: give one spread per joint",
+                n.q.len(),
+                n.spread.len()
+            ))
+        } else if n.q.is_empty() || n.q.iter().any(|v| !v.is_finite()) {
+            Some("`q` must be a non-empty list of finite joint values".to_string())
+        } else if n.spread.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            Some("every `spread` must be finite and ≥ 0".to_string())
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
+            return Err(invalid(start, label, reason));
+        }
+        nominals.push(Nominal {
+            name,
+            q: n.q,
+            spread: n.spread,
+        });
+    }
     let name = raw.name.unwrap_or_else(|| {
         path.file_stem()
             .map_or_else(String::new, |s| s.to_string_lossy().into_owned())
@@ -354,6 +397,7 @@ pub fn parse(text: &str, path: impl AsRef<Path>) -> Result<Scene, ConfigError> {
         capsule_radius: raw.capsule_radius.map(|r| r.into_inner()),
         objects,
         regions,
+        nominals,
         source: None,
     })
 }

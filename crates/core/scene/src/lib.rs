@@ -28,4 +28,4 @@ mod shape;
 pub use file::{load, parse};
 pub use pbt_model::ConfigError;
 pub use reference::{reference, REFERENCE_SCENES};
-pub use shape::{Aabb, Object, Region, Scene, Shape};
+pub use shape::{Aabb, Nominal, Object, Region, Scene, Shape};

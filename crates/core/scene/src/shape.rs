@@ -170,6 +170,18 @@ impl Region {
     }
 }
 
+/// A named configuration with a spread per joint: focused workspace sampling draws joint `j`
+/// uniformly in `q[j] ± spread[j]` (e.g. the UR5 poses of the cavity scenes).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Nominal {
+    /// Name, unique in its scene (e.g. `over_gap`).
+    pub name: String,
+    /// The nominal joint values `[rad]`, the first joints of the arm (a host arm's).
+    pub q: Vec<f64>,
+    /// Half-width of the sampling interval per joint `[rad]`.
+    pub spread: Vec<f64>,
+}
+
 /// Obstacles and regions around an arm, world frame (base at the origin, z up).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
@@ -184,6 +196,8 @@ pub struct Scene {
     pub objects: Vec<Object>,
     /// Regions for workspace statistics.
     pub regions: Vec<Region>,
+    /// Named nominal configurations that focused sampling draws around.
+    pub nominals: Vec<Nominal>,
     /// File it was read from.
     pub source: Option<PathBuf>,
 }
@@ -192,6 +206,11 @@ impl Scene {
     /// The object of that name.
     pub fn object(&self, name: &str) -> Option<&Object> {
         self.objects.iter().find(|o| o.name == name)
+    }
+
+    /// The nominal configuration of that name.
+    pub fn nominal(&self, name: &str) -> Option<&Nominal> {
+        self.nominals.iter().find(|n| n.name == name)
     }
 
     /// The region of that name.

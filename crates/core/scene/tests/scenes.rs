@@ -66,6 +66,17 @@ fn reference_scenes_match_the_conventions() {
             vec![Aabb::new([0.36, -0.14, -0.065], [0.60, 0.14, 0.19])]
         );
     }
+    // Focused sampling's UR5 poses, spread (0.1, 0.1, 0.1, 0.2, 0.2, π).
+    let spread = [0.1, 0.1, 0.1, 0.2, 0.2, std::f64::consts::PI].to_vec();
+    for s in [&open, &compact] {
+        let names: Vec<&str> = s.nominals.iter().map(|n| n.name.as_str()).collect();
+        assert_eq!(names, ["over_gap", "over_gap_tilted", "into_mouth"]);
+        assert!(s.nominals.iter().all(|n| n.spread == spread));
+        assert_eq!(
+            s.nominal("into_mouth").unwrap().q,
+            [0.1681, -2.3055, -1.2559, -2.7218, 1.7389, 0.0]
+        );
+    }
     // The gap before the opening is 6 cm: back block starts at 0.66, the box ends at 0.60.
     let back = compact.object("back block").unwrap().shape.bounding_box();
     assert!((back.lo.x - 0.60 - 0.06).abs() < 1e-12);
@@ -246,4 +257,16 @@ fn errors_name_file_line_and_field() {
         "not both",
     );
     expect_error("capsule_radius = 0\n", 1, "capsule_radius", "positive");
+    expect_error(
+        "\n[[nominal]]\nname = \"n\"\nq = [0, 1]\nspread = [0.1]\n",
+        2,
+        "nominal \"n\"",
+        "one spread per joint",
+    );
+    expect_error(
+        "[[nominal]]\nname = \"n\"\nq = [0]\nspread = [-1]\n",
+        1,
+        "nominal \"n\"",
+        "≥ 0",
+    );
 }

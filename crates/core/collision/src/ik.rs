@@ -1,0 +1,523 @@
+//! Collision-free inverse kinematics: the arm's redundancy (the closed forms' free angle and
+//! discrete branches for two units, the null space of the Jacobian for any arm) spent on
+//! keeping away from the scene's obstacles.
+
+use crate::model::{Checker, Clearance, CollisionModel};
+use nalgebra::{DMatrix, DVector, Vector3};
+use pbt_kinematics::{IkError, IkSolution, NumericIkOptions};
+use pbt_model::{Mode, ModeString};
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+
+/// Settings of [`CollisionModel::ik_clear`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClearIkOptions {
+    /// Values of the free angle tried per mode string (two units). By default 24.
+    pub sweep: usize,
+    /// Golden-section steps refining the free angle around each kept solution. By default 24.
+    pub refine_iterations: usize,
+    /// Solutions returned at most. By default 8.
+    pub max_solutions: usize,
+    /// Solutions whose joints all differ by less than this are one `[rad]`. By default 0.2.
+    pub distinct_rad: f64,
+    /// The numeric solver (arms without a closed form), and its starts' first seed.
+    pub numeric: NumericIkOptions,
+    /// Numeric starts (seeds `numeric.seed`, `+1`, …). By default 6.
+    pub starts: u64,
+    /// Null-space steps raising the clearance after each numeric solution. By default 40.
+    pub null_space_steps: usize,
+}
+
+impl Default for ClearIkOptions {
+    fn default() -> Self {
+        ClearIkOptions {
+            sweep: 24,
+            refine_iterations: 24,
+            max_solutions: 8,
+            distinct_rad: 0.2,
+            numeric: NumericIkOptions::default(),
+            starts: 6,
+            null_space_steps: 40,
+        }
+    }
+}
+
+/// A collision-free solution with its clearance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClearSolution {
+    /// The configuration (modes, q, residual, manipulability).
+    pub solution: IkSolution,
+    /// The closest obstacle and the gap to it; `None` in a scene without obstacles.
+    pub clearance: Option<Clearance>,
+    /// The closed form's free angle it was found at (two units), else `None`.
+    pub free: Option<f64>,
+}
+
+impl ClearSolution {
+    /// The gap to the nearest obstacle, `+∞` without obstacles.
+    pub fn gap(&self) -> f64 {
+        self.clearance.map_or(f64::INFINITY, |c| c.distance)
+    }
+}
+
+/// Why no collision-free configuration was returned.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ClearIkError {
+    /// The target is not reachable at all, obstacles aside.
+    #[error(transparent)]
+    Ik(#[from] IkError),
+    /// Configurations reach the target, but each of them collides.
+    #[error("every branch collides with {}: {tried} configurations reaching the target tried (modes {modes}{})", blockers(.objects), self_note(*.self_collisions))]
+    Blocked {
+        /// Mode strings searched.
+        modes: String,
+        /// Configurations tried.
+        tried: usize,
+        /// Obstacles hit, with how many configurations hit each, most first.
+        objects: Vec<(String, usize)>,
+        /// Configurations clear of the scene but touching themselves.
+        self_collisions: usize,
+    },
+}
+
+fn blockers(objects: &[(String, usize)]) -> String {
+    match objects {
+        [] => "the arm itself".into(),
+        [(name, _)] => format!("`{name}`"),
+        more => more
+            .iter()
+            .map(|(n, c)| format!("`{n}` ({c})"))
+            .collect::<Vec<_>>()
+            .join(", "),
+    }
+}
+
+fn self_note(n: usize) -> String {
+    if n == 0 {
+        String::new()
+    } else {
+        format!("; {n} clear of the scene touch the arm itself")
+    }
+}
+
+/// What one configuration is.
+enum Verdict {
+    Clear(Option<Clearance>),
+    Hits(usize),
+    SelfHit,
+}
+
+fn judge(checker: &mut Checker<'_>, q: &[f64], modes: &ModeString) -> Result<Verdict, IkError> {
+    if let Some(c) = checker.collides(q, modes)? {
+        return Ok(Verdict::Hits(c.object));
+    }
+    if checker.self_collides(q, modes)?.is_some() {
+        return Ok(Verdict::SelfHit);
+    }
+    Ok(Verdict::Clear(checker.clearance(q, modes)?))
+}
+
+/// Signed clearance used as the objective: scene gap, `+∞` without obstacles, `−∞` when the
+/// arm touches itself.
+fn objective(checker: &mut Checker<'_>, q: &[f64], modes: &ModeString) -> f64 {
+    match judge(checker, q, modes) {
+        Ok(Verdict::Clear(c)) => c.map_or(f64::INFINITY, |c| c.distance),
+        Ok(Verdict::Hits(_)) => checker
+            .clearance(q, modes)
+            .ok()
+            .flatten()
+            .map_or(f64::NEG_INFINITY, |c| c.distance),
+        _ => f64::NEG_INFINITY,
+    }
+}
+
+fn joint_gap(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| pbt_kinematics::wrap_angle(x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+#[derive(Default)]
+struct Tally {
+    tried: usize,
+    objects: BTreeMap<usize, usize>,
+    self_collisions: usize,
+}
+
+impl CollisionModel {
+    /// Configurations reaching `target` clear of the scene (and of the arm itself), best
+    /// clearance first (then manipulability); in `modes`, or every mode string when `None`.
+    /// Two units without a host: every closed-form branch over a sweep of the free angle, the
+    /// best of each refined by golden section on the free angle. Other arms: numeric IK from
+    /// several starts, then steps in the Jacobian's null space that raise the clearance while
+    /// the end effector stays on the target.
+    pub fn ik_clear(
+        &self,
+        target: &Vector3<f64>,
+        modes: Option<&ModeString>,
+        options: &ClearIkOptions,
+    ) -> Result<Vec<ClearSolution>, ClearIkError> {
+        let spec = self.arm().spec();
+        let all: Vec<ModeString> = match modes {
+            Some(m) => vec![*m],
+            None => ModeString::enumerate(spec.n_units()),
+        };
+        let closed_form = spec.n_units() == 2 && spec.host.is_none();
+        let mut checker = self.checker();
+        let mut tally = Tally::default();
+        let mut found: Vec<ClearSolution> = Vec::new();
+        let mut first_err = None;
+        for m in &all {
+            let r = if closed_form {
+                self.sweep_closed_form(&mut checker, target, m, options, &mut tally)
+            } else {
+                self.numeric_clear(&mut checker, target, m, options, &mut tally)
+            };
+            match r {
+                Ok(s) => found.extend(s),
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                }
+            }
+        }
+        if found.is_empty() {
+            if tally.tried == 0 {
+                return Err(first_err
+                    .unwrap_or(IkError::NoClosedForm {
+                        units: spec.n_units(),
+                        host: "",
+                    })
+                    .into());
+            }
+            let mut objects: Vec<(String, usize)> = tally
+                .objects
+                .iter()
+                .map(|(o, c)| (self.object_name(*o).to_string(), *c))
+                .collect();
+            objects.sort_by(|a, b| b.1.cmp(&a.1));
+            return Err(ClearIkError::Blocked {
+                modes: all
+                    .iter()
+                    .map(ModeString::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                tried: tally.tried,
+                objects,
+                self_collisions: tally.self_collisions,
+            });
+        }
+        found.sort_by(|a, b| {
+            b.gap().total_cmp(&a.gap()).then(
+                b.solution
+                    .manipulability
+                    .total_cmp(&a.solution.manipulability),
+            )
+        });
+        let mut kept: Vec<ClearSolution> = Vec::new();
+        for s in found {
+            let same = kept.iter().any(|k| {
+                k.solution.modes == s.solution.modes
+                    && joint_gap(&k.solution.q, &s.solution.q) < options.distinct_rad
+            });
+            if !same && kept.len() < options.max_solutions {
+                kept.push(s);
+            }
+        }
+        Ok(kept)
+    }
+
+    fn free_range(modes: &ModeString) -> (f64, f64, bool) {
+        match modes.modes() {
+            [Mode::Prismatic, Mode::Prismatic] => (0.0, PI, false),
+            _ => (-PI, PI, true),
+        }
+    }
+
+    fn sweep_closed_form(
+        &self,
+        checker: &mut Checker<'_>,
+        target: &Vector3<f64>,
+        modes: &ModeString,
+        options: &ClearIkOptions,
+        tally: &mut Tally,
+    ) -> Result<Vec<ClearSolution>, IkError> {
+        let arm = self.arm();
+        let (lo, hi, periodic) = Self::free_range(modes);
+        let k = options.sweep.max(1);
+        let step = (hi - lo)
+            / if periodic {
+                k as f64
+            } else {
+                (k - 1).max(1) as f64
+            };
+        let mut candidates: Vec<(f64, IkSolution, f64)> = Vec::new();
+        let mut first_err = None;
+        for i in 0..k {
+            let free = lo + step * i as f64;
+            let sols = match arm.ik_analytic(target, modes, Some(free)) {
+                Ok(s) => s,
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                    continue;
+                }
+            };
+            for s in sols {
+                tally.tried += 1;
+                match judge(checker, &s.q, modes)? {
+                    Verdict::Clear(c) => {
+                        let gap = c.map_or(f64::INFINITY, |c| c.distance);
+                        candidates.push((free, s, gap));
+                    }
+                    Verdict::Hits(o) => *tally.objects.entry(o).or_default() += 1,
+                    Verdict::SelfHit => tally.self_collisions += 1,
+                }
+            }
+        }
+        if candidates.is_empty() && tally.tried == 0 {
+            return Err(first_err.unwrap_or(IkError::NoClosedForm { units: 2, host: "" }));
+        }
+        candidates.sort_by(|a, b| b.2.total_cmp(&a.2));
+        let mut picked: Vec<(f64, IkSolution, f64)> = Vec::new();
+        for c in candidates {
+            if picked.len() >= options.max_solutions {
+                break;
+            }
+            if picked
+                .iter()
+                .all(|p| joint_gap(&p.1.q, &c.1.q) >= options.distinct_rad)
+            {
+                picked.push(c);
+            }
+        }
+        let mut out = Vec::with_capacity(picked.len());
+        for (free, sol, gap) in picked {
+            let (free, sol) = if gap.is_finite() {
+                self.refine(checker, target, modes, free, sol, step, options)
+            } else {
+                (free, sol)
+            };
+            let clearance = checker.clearance(&sol.q, modes)?;
+            out.push(ClearSolution {
+                solution: sol,
+                clearance,
+                free: Some(free),
+            });
+        }
+        Ok(out)
+    }
+
+    /// Golden-section search of the free angle in `free ± step`, following the branch nearest
+    /// to `sol`; keeps the start when nothing better is found.
+    #[allow(clippy::too_many_arguments)]
+    fn refine(
+        &self,
+        checker: &mut Checker<'_>,
+        target: &Vector3<f64>,
+        modes: &ModeString,
+        free: f64,
+        sol: IkSolution,
+        step: f64,
+        options: &ClearIkOptions,
+    ) -> (f64, IkSolution) {
+        let (lo_limit, hi_limit, periodic) = Self::free_range(modes);
+        let arm = self.arm();
+        let reference = sol.q.clone();
+        let start_gap = objective(checker, &sol.q, modes);
+        let mut eval = |f: f64| -> Option<(f64, IkSolution)> {
+            let f = if periodic {
+                f
+            } else {
+                f.clamp(lo_limit, hi_limit)
+            };
+            let sols = arm.ik_analytic(target, modes, Some(f)).ok()?;
+            let s = sols.into_iter().min_by(|a, b| {
+                joint_gap(&a.q, &reference).total_cmp(&joint_gap(&b.q, &reference))
+            })?;
+            if joint_gap(&s.q, &reference) > 4.0 * step + 0.5 {
+                return None;
+            }
+            Some((objective(checker, &s.q, modes), s))
+        };
+        let mut best = (start_gap, free, sol);
+        let g = 0.5 * (5f64.sqrt() - 1.0);
+        let (mut a, mut b) = (free - step, free + step);
+        let mut c = b - g * (b - a);
+        let mut d = a + g * (b - a);
+        let mut fc = eval(c);
+        let mut fd = eval(d);
+        for _ in 0..options.refine_iterations {
+            let vc = fc.as_ref().map_or(f64::NEG_INFINITY, |x| x.0);
+            let vd = fd.as_ref().map_or(f64::NEG_INFINITY, |x| x.0);
+            for (v, x, at) in [(vc, &fc, c), (vd, &fd, d)] {
+                if let Some((_, s)) = x {
+                    if v > best.0 {
+                        best = (v, at, s.clone());
+                    }
+                }
+            }
+            if vc >= vd {
+                b = d;
+                d = c;
+                fd = fc;
+                c = b - g * (b - a);
+                fc = eval(c);
+            } else {
+                a = c;
+                c = d;
+                fc = fd;
+                d = a + g * (b - a);
+                fd = eval(d);
+            }
+        }
+        let free = if periodic {
+            pbt_kinematics::wrap_angle(best.1)
+        } else {
+            best.1.clamp(lo_limit, hi_limit)
+        };
+        (free, best.2)
+    }
+
+    fn numeric_clear(
+        &self,
+        checker: &mut Checker<'_>,
+        target: &Vector3<f64>,
+        modes: &ModeString,
+        options: &ClearIkOptions,
+        tally: &mut Tally,
+    ) -> Result<Vec<ClearSolution>, IkError> {
+        let arm = self.arm();
+        let mut out = Vec::new();
+        let mut first_err = None;
+        for s in 0..options.starts.max(1) {
+            let opts = NumericIkOptions {
+                seed: options.numeric.seed.wrapping_add(s),
+                ..options.numeric.clone()
+            };
+            let sol = match arm.ik_numeric(target, modes, &opts) {
+                Ok(sol) => sol,
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                    continue;
+                }
+            };
+            let q = self.climb(checker, target, modes, sol.q.clone(), options);
+            tally.tried += 1;
+            let (p, w) = arm.ee_and_manipulability(&q, modes)?;
+            let solution = IkSolution {
+                modes: *modes,
+                residual_m: (p - target).norm(),
+                manipulability: w,
+                q,
+            };
+            if solution.residual_m > 10.0 * options.numeric.tolerance_m.max(1e-9) {
+                continue;
+            }
+            match judge(checker, &solution.q, modes)? {
+                Verdict::Clear(clearance) => out.push(ClearSolution {
+                    solution,
+                    clearance,
+                    free: None,
+                }),
+                Verdict::Hits(o) => *tally.objects.entry(o).or_default() += 1,
+                Verdict::SelfHit => tally.self_collisions += 1,
+            }
+        }
+        if out.is_empty() && tally.tried == 0 {
+            if let Some(e) = first_err {
+                return Err(e);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Raises the clearance of `q` by steps in the null space of the translational Jacobian,
+    /// each followed by Newton corrections back onto the target; a step is kept only when the
+    /// clearance grows and the target is still reached.
+    fn climb(
+        &self,
+        checker: &mut Checker<'_>,
+        target: &Vector3<f64>,
+        modes: &ModeString,
+        mut q: Vec<f64>,
+        options: &ClearIkOptions,
+    ) -> Vec<f64> {
+        let arm = self.arm();
+        let n = q.len();
+        let (lo, hi) = arm.spec().joint_ranges(modes);
+        let tolerance = options.numeric.tolerance_m.max(1e-9);
+        let mut value = objective(checker, &q, modes);
+        if !value.is_finite() && value > 0.0 {
+            return q;
+        }
+        let mut rate = 0.05;
+        let h = 1e-5;
+        for _ in 0..options.null_space_steps {
+            let mut grad = DVector::zeros(n);
+            let mut probe = q.clone();
+            for k in 0..n {
+                probe[k] = q[k] + h;
+                let up = objective(checker, &probe, modes);
+                probe[k] = q[k] - h;
+                let down = objective(checker, &probe, modes);
+                probe[k] = q[k];
+                if up.is_finite() && down.is_finite() {
+                    grad[k] = (up - down) / (2.0 * h);
+                }
+            }
+            let Ok(j) = arm.jacobian(&q, modes) else {
+                break;
+            };
+            let j = DMatrix::from_fn(3, n, |r, c| j[(r, c)]);
+            let Some(pinv) = damped_pinv(&j) else {
+                break;
+            };
+            let null = DMatrix::identity(n, n) - &pinv * &j;
+            let mut dq = null * grad;
+            let big = dq.amax();
+            if big < 1e-12 {
+                break;
+            }
+            dq *= rate / big;
+            let mut next: Vec<f64> = (0..n).map(|k| (q[k] + dq[k]).clamp(lo[k], hi[k])).collect();
+            for _ in 0..4 {
+                let Ok(p) = arm.ee(&next, modes) else { break };
+                let e = target - p;
+                if e.norm() < 0.1 * tolerance {
+                    break;
+                }
+                let Ok(jn) = arm.jacobian(&next, modes) else {
+                    break;
+                };
+                let jn = DMatrix::from_fn(3, n, |r, c| jn[(r, c)]);
+                let Some(pn) = damped_pinv(&jn) else { break };
+                let step = pn * DVector::from_column_slice(e.as_slice());
+                for k in 0..n {
+                    next[k] = (next[k] + step[k]).clamp(lo[k], hi[k]);
+                }
+            }
+            let reached = arm
+                .ee(&next, modes)
+                .is_ok_and(|p| (p - target).norm() <= tolerance);
+            let v = objective(checker, &next, modes);
+            if reached && v > value {
+                q = next;
+                value = v;
+                rate = (rate * 1.5).min(0.2);
+            } else {
+                rate *= 0.5;
+                if rate < 1e-4 {
+                    break;
+                }
+            }
+        }
+        q
+    }
+}
+
+/// `Jᵀ (J Jᵀ + λ² I)⁻¹` with a small λ, or `None` when that is singular.
+fn damped_pinv(j: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let jjt = j * j.transpose() + DMatrix::identity(3, 3) * 1e-10;
+    jjt.try_inverse().map(|inv| j.transpose() * inv)
+}
