@@ -438,8 +438,10 @@ fn config_with(tag: &str, launch: &str) -> std::path::PathBuf {
 #[test]
 fn a_hung_process_gets_sigterm_first_then_sigkill_and_is_restarted() {
     let ns = namespace("hung");
+    // A grace long enough that a loaded machine still stops the resumed driver in order.
+    let cfg = config_with("hung", "stop_grace_s = 6.0");
     let mut l = Launcher::start(
-        ARM,
+        cfg.to_str().unwrap(),
         &[
             "--namespace",
             &ns,

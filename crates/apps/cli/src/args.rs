@@ -106,6 +106,10 @@ pub struct IkArgs {
     /// Seed of the numeric solver's restarts.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Keep clear of this scene (a reference name or a scene file): colliding solutions are
+    /// dropped, the others sorted by clearance (the free angles and branches are searched).
+    #[arg(long, short = 's')]
+    pub scene: Option<String>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,

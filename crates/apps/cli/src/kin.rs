@@ -2,6 +2,7 @@
 
 use crate::args::{ArmArgs, IkArgs, JacobianArgs, Query};
 use anyhow::{bail, Context, Result};
+use pbt_collision::{ClearIkOptions, CollisionModel, ModelOptions};
 use pbt_kinematics::{urdf as urdf_export, Arm, IkError, NumericIkOptions, Vector3};
 use pbt_model::{ArmSpec, ModeString};
 use serde_json::{json, Value};
@@ -88,6 +89,49 @@ fn ik_value(
             "manipulability": s.manipulability,
         })).collect::<Vec<_>>(),
     }))
+}
+
+/// `pbt ik --scene`: collision-free solutions with their clearance, or why there are none
+/// (the inner error). The outer error is a scene that cannot be read.
+fn ik_clear_value(
+    spec: &ArmSpec,
+    scene: &str,
+    modes: Option<&ModeString>,
+    target: &[f64],
+    seed: u64,
+) -> Result<std::result::Result<Value, String>> {
+    let scene =
+        crate::workspace::resolve_scene(scene).with_context(|| format!("--scene {scene}"))?;
+    let model = CollisionModel::new(spec, &scene, ModelOptions::for_scene(&scene))
+        .with_context(|| format!("scene `{}`", scene.name))?;
+    let options = ClearIkOptions {
+        numeric: NumericIkOptions {
+            seed,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let t = Vector3::new(target[0], target[1], target[2]);
+    let sols = match model.ik_clear(&t, modes, &options) {
+        Ok(s) => s,
+        Err(e) => return Ok(Err(format!("in scene `{}`: {e}", scene.name))),
+    };
+    Ok(Ok(json!({
+        "target": target,
+        "scene": scene.name,
+        "solutions": sols.iter().map(|s| json!({
+            "modes": s.solution.modes.to_string(),
+            "q": s.solution.q,
+            "residual_m": s.solution.residual_m,
+            "manipulability": s.solution.manipulability,
+            "clearance": s.clearance.map(|c| c.distance),
+            "gaps": s.gaps.iter().map(|g| if g.is_finite() { json!(g) } else { Value::Null }).collect::<Vec<_>>(),
+            "nearest": s.clearance.map(|c| json!({
+                "object": model.object_name(c.object),
+                "piece": c.piece.to_string(),
+            })),
+        })).collect::<Vec<_>>(),
+    })))
 }
 
 fn ik_modes(spec: &ArmSpec, modes: Option<&str>) -> Result<Option<ModeString>> {
@@ -206,7 +250,12 @@ pub fn ik(a: &IkArgs) -> Result<ExitCode> {
         bail!("--target takes x,y,z (3 values), got {}", a.target.len());
     }
     let modes = ik_modes(&spec, a.modes.as_deref())?;
-    let v = match ik_value(&arm, modes.as_ref(), &a.target, a.free, a.numeric, a.seed) {
+    let value = match &a.scene {
+        Some(scene) => ik_clear_value(&spec, scene, modes.as_ref(), &a.target, a.seed)?,
+        None => ik_value(&arm, modes.as_ref(), &a.target, a.free, a.numeric, a.seed)
+            .map_err(|e| e.to_string()),
+    };
+    let v = match value {
         Ok(v) => v,
         Err(e) => {
             if a.json {
@@ -223,9 +272,14 @@ pub fn ik(a: &IkArgs) -> Result<ExitCode> {
     }
     let mut out = std::io::stdout().lock();
     let sols = v["solutions"].as_array().map_or(&[][..], Vec::as_slice);
+    let order = if a.scene.is_some() {
+        "collision-free, farthest from the obstacles first"
+    } else {
+        "best manipulability first"
+    };
     writeln!(
         out,
-        "target {}  {} solution(s), best manipulability first",
+        "target {}  {} solution(s), {order}",
         fmt_vec(&a.target),
         sols.len()
     )?;
@@ -233,18 +287,34 @@ pub fn ik(a: &IkArgs) -> Result<ExitCode> {
     for n in arm.joint_names() {
         write!(out, "{n:>10}")?;
     }
-    writeln!(out, "{:>12} {:>12}", "residual", "w")?;
+    write!(out, "{:>12} {:>12}", "residual", "w")?;
+    if a.scene.is_some() {
+        write!(out, " {:>10}  nearest", "clearance")?;
+    }
+    writeln!(out)?;
     for s in sols {
         write!(out, "{:<6}", s["modes"].as_str().unwrap_or(""))?;
         for q in s["q"].as_array().into_iter().flatten() {
             write!(out, "{:>10.5}", q.as_f64().unwrap_or(f64::NAN))?;
         }
-        writeln!(
+        write!(
             out,
             "{:>12.2e} {:>12.4e}",
             s["residual_m"].as_f64().unwrap_or(f64::NAN),
             s["manipulability"].as_f64().unwrap_or(f64::NAN)
         )?;
+        if a.scene.is_some() {
+            match s["clearance"].as_f64() {
+                Some(c) => write!(
+                    out,
+                    " {c:>10.4}  {} – {}",
+                    s["nearest"]["piece"].as_str().unwrap_or("?"),
+                    s["nearest"]["object"].as_str().unwrap_or("?")
+                )?,
+                None => write!(out, " {:>10}  (no obstacles)", "-")?,
+            }
+        }
+        writeln!(out)?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -68,7 +68,8 @@ pub struct Run {
     pub stats: Stats,
 }
 
-fn resolve_scene(name: &str) -> Result<Scene> {
+/// A reference scene by name, else a scene file.
+pub fn resolve_scene(name: &str) -> Result<Scene> {
     let looks_like_path = name.contains('/') || name.ends_with(".toml");
     if looks_like_path || std::path::Path::new(name).is_file() {
         return Ok(pbt_scene::load(name)?);

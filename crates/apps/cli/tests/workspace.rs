@@ -210,3 +210,75 @@ fn bad_requests_say_what_is_wrong() {
     let e = err(&["workspace", "--prismatic-model", "bellows"]);
     assert!(e.contains("`axis` or `rhombus`"), "{e}");
 }
+
+#[test]
+fn ik_with_a_scene_keeps_clear_or_names_the_obstacle() {
+    // Over the table's front wall (top at 0.30) and down behind it: only BB gets there.
+    let out = pbt(&[
+        "ik",
+        "--scene",
+        "table",
+        "--modes",
+        "any",
+        "--target",
+        "0.293,0.023,0.309",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let sols = v["solutions"].as_array().unwrap();
+    assert!(!sols.is_empty());
+    for s in sols {
+        assert_eq!(s["modes"], "BB", "{s}");
+        let c = s["clearance"].as_f64().unwrap();
+        assert!(c > 0.0 && s["residual_m"].as_f64().unwrap() < 1e-9, "{s}");
+        // The clearance is the smallest of the pieces' gaps (unit 1's motor over the table).
+        let gaps: Vec<f64> = s["gaps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|g| g.as_f64().unwrap())
+            .collect();
+        assert!(
+            (gaps[0] - c).abs() < 1e-12 && gaps.windows(2).all(|w| w[0] <= w[1]),
+            "{s}"
+        );
+        // Re-checked through `pbt fk`: the tool point is on the target.
+        let q: Vec<String> = s["q"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.to_string())
+            .collect();
+        let fk = pbt(&["fk", "--modes", "BB", "--q", &q.join(","), "--json"]);
+        let ee: Vec<f64> = serde_json::from_slice::<Value>(&fk.stdout).unwrap()["ee"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let d =
+            ((ee[0] - 0.293).powi(2) + (ee[1] - 0.023).powi(2) + (ee[2] - 0.309).powi(2)).sqrt();
+        assert!(d < 1e-9, "{ee:?}");
+    }
+    // Through the wall at mid height: reachable in free space, blocked here, and said so.
+    let out = pbt(&[
+        "ik",
+        "--scene",
+        "table",
+        "--modes",
+        "any",
+        "--target",
+        "0.3,0,0.2",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("every branch collides with `front wall`"), "{e}");
+    assert!(pbt(&["ik", "--modes", "any", "--target", "0.3,0,0.2"])
+        .status
+        .success());
+}

@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 use parry3d_f64::math::{Pose, Vector};
 use parry3d_f64::shape::{Cuboid, Segment};
 use pbt_collision::distance::segment_aabb;
-use pbt_collision::{CollisionModel, ModelOptions};
+use pbt_collision::{ClearIkOptions, CollisionModel, ModelOptions};
 use pbt_model::sampling::{sample_configurations, SplitMix64};
 use pbt_model::{ArmSpec, ModeString};
 use std::hint::black_box;
@@ -204,7 +204,54 @@ fn summary() {
          ours/parry = {:.3} (largest difference {worst:.1e} m over {N} pairs)",
         t_ours / t_parry
     );
+    ik_summary(&model);
     black_box((sink, acc));
+}
+
+/// Clearance IK per target for the two-unit arm in `table` (goal < 20 µs): targets from
+/// collision-free samples of each mode, solved in that mode and in every mode, against the
+/// plain closed form (no scene) on the same targets.
+fn ik_summary(model: &CollisionModel) {
+    let options = ClearIkOptions::default();
+    let mut checker = model.checker();
+    for mode in ["BB", "PB", "BP", "PP"] {
+        let modes: ModeString = mode.parse().expect("modes");
+        let targets: Vec<Vector3<f64>> = samples(model, &modes)
+            .into_iter()
+            .filter(|q| matches!(checker.collides(q, &modes), Ok(None)))
+            .filter_map(|q| model.arm().ee(&q, &modes).ok())
+            .take(64)
+            .collect();
+        let per = |f: &mut dyn FnMut(&Vector3<f64>) -> usize| {
+            let mut best = f64::INFINITY;
+            let mut found = 0;
+            for _ in 0..3 {
+                let t = Instant::now();
+                found = targets.iter().map(|x| f(black_box(x))).sum::<usize>();
+                best = best.min(t.elapsed().as_secs_f64() * 1e6 / targets.len() as f64);
+            }
+            (best, found)
+        };
+        let (one, solved) = per(&mut |x| {
+            model
+                .ik_clear(x, Some(&modes), &options)
+                .map_or(0, |s| usize::from(!s.is_empty()))
+        });
+        let (any, _) = per(&mut |x| model.ik_clear(x, None, &options).map_or(0, |s| s.len()));
+        let (plain, _) = per(&mut |x| {
+            model
+                .arm()
+                .ik_analytic(x, &modes, None)
+                .map_or(0, |s| s.len())
+        });
+        println!(
+            "  clearance IK two units {mode}, table ({} targets from free samples, {solved} solved): \
+             {one:.1} µs per target in {mode}, {any:.1} µs over all four modes; plain closed form \
+             {plain:.2} µs ({:.0}x)",
+            targets.len(),
+            one / plain
+        );
+    }
 }
 
 fn main() {

@@ -2,9 +2,10 @@
 //! discrete branches for two units, the null space of the Jacobian for any arm) spent on
 //! keeping away from the scene's obstacles.
 
-use crate::model::{Checker, Clearance, CollisionModel};
+use crate::model::{Checker, Clearance, CollisionModel, Survey};
 use nalgebra::{DMatrix, DVector, Vector3};
 use pbt_kinematics::{IkError, IkSolution, NumericIkOptions};
+use pbt_model::sampling::SplitMix64;
 use pbt_model::{Mode, ModeString};
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
@@ -14,8 +15,12 @@ use std::f64::consts::PI;
 pub struct ClearIkOptions {
     /// Values of the free angle tried per mode string (two units). By default 24.
     pub sweep: usize,
-    /// Golden-section steps refining the free angle around each kept solution. By default 24.
+    /// Golden-section steps refining the free angle around the best solutions of a mode
+    /// string (on the soft minimum of the pieces' gaps). By default 14 (the sweep's step
+    /// shrinks to 0.1 %).
     pub refine_iterations: usize,
+    /// How many of a mode string's best solutions are refined. By default 2.
+    pub refine_best: usize,
     /// Solutions returned at most. By default 8.
     pub max_solutions: usize,
     /// Solutions whose joints all differ by less than this are one `[rad]`. By default 0.2.
@@ -32,7 +37,8 @@ impl Default for ClearIkOptions {
     fn default() -> Self {
         ClearIkOptions {
             sweep: 24,
-            refine_iterations: 24,
+            refine_iterations: 14,
+            refine_best: 2,
             max_solutions: 8,
             distinct_rad: 0.2,
             numeric: NumericIkOptions::default(),
@@ -47,10 +53,14 @@ impl Default for ClearIkOptions {
 pub struct ClearSolution {
     /// The configuration (modes, q, residual, manipulability).
     pub solution: IkSolution,
-    /// The closest obstacle and the gap to it; `None` in a scene without obstacles.
+    /// The closest obstacle and the gap to it (every piece of the arm); `None` in a scene
+    /// without obstacles.
     pub clearance: Option<Clearance>,
     /// The closed form's free angle it was found at (two units), else `None`.
     pub free: Option<f64>,
+    /// Every piece's gap to its nearest obstacle, ascending: the order solutions are sorted in
+    /// (smallest gap first, ties broken by the next).
+    pub gaps: Vec<f64>,
 }
 
 impl ClearSolution {
@@ -103,33 +113,74 @@ fn self_note(n: usize) -> String {
 
 /// What one configuration is.
 enum Verdict {
-    Clear(Option<Clearance>),
+    /// Clear of the scene and of itself: the nearest obstacle, and the leximin key.
+    Clear(Option<Clearance>, Vec<f64>),
     Hits(usize),
     SelfHit,
 }
 
-fn judge(checker: &mut Checker<'_>, q: &[f64], modes: &ModeString) -> Result<Verdict, IkError> {
-    if let Some(c) = checker.collides(q, modes)? {
-        return Ok(Verdict::Hits(c.object));
+/// Width of the soft minimum the continuous searches climb `[m]`.
+const SOFT_MIN_M: f64 = 0.005;
+
+/// Solutions compare by their pieces' gaps sorted ascending: the smallest gap, then the next
+/// one, … (leximin). The first pieces of the chain hang from the fixed base and keep the same
+/// gap in every solution (unit 1's motor sits 5 mm over the reference tables); comparing only
+/// the minimum would call such solutions equal however far the rest of the arm is.
+fn leximin_cmp(a: &[f64], b: &[f64]) -> std::cmp::Ordering {
+    for (x, y) in a.iter().zip(b) {
+        if (x - y).abs() > 1e-9 {
+            return x.total_cmp(y);
+        }
     }
-    if checker.self_collides(q, modes)?.is_some() {
-        return Ok(Verdict::SelfHit);
-    }
-    Ok(Verdict::Clear(checker.clearance(q, modes)?))
+    std::cmp::Ordering::Equal
 }
 
-/// Signed clearance used as the objective: scene gap, `+∞` without obstacles, `−∞` when the
-/// arm touches itself.
+/// A smooth stand-in for the leximin order: `−τ log Σ exp(−gᵢ/τ)` over the finite gaps (every
+/// piece pulls, the nearest the most); `+∞` without obstacles.
+fn soft_min(gaps: &[f64]) -> f64 {
+    let finite = || gaps.iter().copied().filter(|g| g.is_finite());
+    let Some(lo) = finite().reduce(f64::min) else {
+        return f64::INFINITY;
+    };
+    let sum: f64 = finite().map(|g| (-(g - lo) / SOFT_MIN_M).exp()).sum();
+    lo - SOFT_MIN_M * sum.ln()
+}
+
+fn judge(checker: &mut Checker<'_>, q: &[f64], modes: &ModeString) -> Result<Verdict, IkError> {
+    let mut gaps = Vec::new();
+    Ok(match checker.survey(q, modes, &mut gaps)? {
+        Survey::Contact(c) => Verdict::Hits(c.object),
+        Survey::SelfContact(_) => Verdict::SelfHit,
+        Survey::Clear(nearest) => {
+            gaps.sort_by(f64::total_cmp);
+            Verdict::Clear(nearest, gaps)
+        }
+    })
+}
+
+/// What the continuous searches climb: the soft minimum of the pieces' gaps, `−∞` when the
+/// arm touches itself (a colliding configuration still has a gradient out of the obstacle).
 fn objective(checker: &mut Checker<'_>, q: &[f64], modes: &ModeString) -> f64 {
-    match judge(checker, q, modes) {
-        Ok(Verdict::Clear(c)) => c.map_or(f64::INFINITY, |c| c.distance),
-        Ok(Verdict::Hits(_)) => checker
-            .clearance(q, modes)
-            .ok()
-            .flatten()
-            .map_or(f64::NEG_INFINITY, |c| c.distance),
+    let mut gaps = Vec::new();
+    match checker.gaps_and_self_contact(q, modes, &mut gaps) {
+        Ok(false) => soft_min(&gaps),
         _ => f64::NEG_INFINITY,
     }
+}
+
+fn shape_of(capsules: &[crate::ArmCapsule]) -> Vec<[f64; 6]> {
+    capsules
+        .iter()
+        .map(|c| [c.a.x, c.a.y, c.a.z, c.b.x, c.b.y, c.b.z])
+        .collect()
+}
+
+/// Every capsule end within 0.1 mm.
+fn same_shape(a: &[[f64; 6]], b: &[[f64; 6]]) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(x, y)| x.iter().zip(y).all(|(u, v)| (u - v).abs() < 1e-4))
 }
 
 fn joint_gap(a: &[f64], b: &[f64]) -> f64 {
@@ -147,8 +198,10 @@ struct Tally {
 }
 
 impl CollisionModel {
-    /// Configurations reaching `target` clear of the scene (and of the arm itself), best
-    /// clearance first (then manipulability); in `modes`, or every mode string when `None`.
+    /// Configurations reaching `target` clear of the scene (and of the arm itself), farthest
+    /// from the obstacles first — by the smallest of the pieces' gaps, then the next smallest,
+    /// … (leximin), then manipulability — one per shape; in `modes`, or every mode string
+    /// when `None`.
     /// Two units without a host: every closed-form branch over a sweep of the free angle, the
     /// best of each refined by golden section on the free angle. Other arms: numeric IK from
     /// several starts, then steps in the Jacobian's null space that raise the clearance while
@@ -196,7 +249,7 @@ impl CollisionModel {
                 .iter()
                 .map(|(o, c)| (self.object_name(*o).to_string(), *c))
                 .collect();
-            objects.sort_by(|a, b| b.1.cmp(&a.1));
+            objects.sort_by_key(|o| std::cmp::Reverse(o.1));
             return Err(ClearIkError::Blocked {
                 modes: all
                     .iter()
@@ -215,17 +268,28 @@ impl CollisionModel {
                     .total_cmp(&a.solution.manipulability),
             )
         });
-        let mut kept: Vec<ClearSolution> = Vec::new();
+        // One of each shape: near-equal joints, or the same capsules reached another way (in B,
+        // φ + π with −θ is the same pose of the links).
+        let mut kept: Vec<(ClearSolution, Vec<[f64; 6]>)> = Vec::new();
         for s in found {
-            let same = kept.iter().any(|k| {
+            if kept.len() >= options.max_solutions {
+                break;
+            }
+            let shape = shape_of(
+                checker
+                    .capsules(&s.solution.q, &s.solution.modes)
+                    .map_err(IkError::from)?,
+            );
+            let same = kept.iter().any(|(k, k_shape)| {
                 k.solution.modes == s.solution.modes
-                    && joint_gap(&k.solution.q, &s.solution.q) < options.distinct_rad
+                    && (joint_gap(&k.solution.q, &s.solution.q) < options.distinct_rad
+                        || same_shape(k_shape, &shape))
             });
-            if !same && kept.len() < options.max_solutions {
-                kept.push(s);
+            if !same {
+                kept.push((s, shape));
             }
         }
-        Ok(kept)
+        Ok(kept.into_iter().map(|(s, _)| s).collect())
     }
 
     fn free_range(modes: &ModeString) -> (f64, f64, bool) {
@@ -245,14 +309,17 @@ impl CollisionModel {
     ) -> Result<Vec<ClearSolution>, IkError> {
         let arm = self.arm();
         let (lo, hi, periodic) = Self::free_range(modes);
-        let k = options.sweep.max(1);
+        // Where the free angle only spins a unit about its own axis (PB and BP with the axis
+        // model), every value gives the same capsules: one value is the whole sweep.
+        let spins = self.free_angle_only_spins(checker, target, modes, lo)?;
+        let k = if spins { 1 } else { options.sweep.max(1) };
         let step = (hi - lo)
             / if periodic {
                 k as f64
             } else {
                 (k - 1).max(1) as f64
             };
-        let mut candidates: Vec<(f64, IkSolution, f64)> = Vec::new();
+        let mut candidates: Vec<(f64, IkSolution, Vec<f64>)> = Vec::new();
         let mut first_err = None;
         for i in 0..k {
             let free = lo + step * i as f64;
@@ -266,10 +333,7 @@ impl CollisionModel {
             for s in sols {
                 tally.tried += 1;
                 match judge(checker, &s.q, modes)? {
-                    Verdict::Clear(c) => {
-                        let gap = c.map_or(f64::INFINITY, |c| c.distance);
-                        candidates.push((free, s, gap));
-                    }
+                    Verdict::Clear(_, key) => candidates.push((free, s, key)),
                     Verdict::Hits(o) => *tally.objects.entry(o).or_default() += 1,
                     Verdict::SelfHit => tally.self_collisions += 1,
                 }
@@ -278,8 +342,8 @@ impl CollisionModel {
         if candidates.is_empty() && tally.tried == 0 {
             return Err(first_err.unwrap_or(IkError::NoClosedForm { units: 2, host: "" }));
         }
-        candidates.sort_by(|a, b| b.2.total_cmp(&a.2));
-        let mut picked: Vec<(f64, IkSolution, f64)> = Vec::new();
+        candidates.sort_by(|a, b| leximin_cmp(&b.2, &a.2));
+        let mut picked: Vec<(f64, IkSolution, Vec<f64>)> = Vec::new();
         for c in candidates {
             if picked.len() >= options.max_solutions {
                 break;
@@ -292,20 +356,52 @@ impl CollisionModel {
             }
         }
         let mut out = Vec::with_capacity(picked.len());
-        for (free, sol, gap) in picked {
-            let (free, sol) = if gap.is_finite() {
+        for (rank, (free, sol, key)) in picked.into_iter().enumerate() {
+            let worth =
+                !spins && rank < options.refine_best && key.first().is_some_and(|g| g.is_finite());
+            let (free, sol) = if worth {
                 self.refine(checker, target, modes, free, sol, step, options)
             } else {
                 (free, sol)
             };
-            let clearance = checker.clearance(&sol.q, modes)?;
-            out.push(ClearSolution {
-                solution: sol,
-                clearance,
-                free: Some(free),
-            });
+            // Refinement keeps only collision-free improvements, so this is clear.
+            if let Verdict::Clear(clearance, gaps) = judge(checker, &sol.q, modes)? {
+                out.push(ClearSolution {
+                    solution: sol,
+                    clearance,
+                    free: Some(free),
+                    gaps,
+                });
+            }
         }
         Ok(out)
+    }
+
+    /// Whether two values of the free angle give the same capsules for every branch.
+    fn free_angle_only_spins(
+        &self,
+        checker: &mut Checker<'_>,
+        target: &Vector3<f64>,
+        modes: &ModeString,
+        at: f64,
+    ) -> Result<bool, IkError> {
+        let arm = self.arm();
+        let (Ok(a), Ok(b)) = (
+            arm.ik_analytic(target, modes, Some(at)),
+            arm.ik_analytic(target, modes, Some(at + 1.0)),
+        ) else {
+            return Ok(false);
+        };
+        if a.len() != b.len() || a.is_empty() {
+            return Ok(false);
+        }
+        let mut shapes = |sols: &[IkSolution]| -> Result<Vec<Vec<[f64; 6]>>, IkError> {
+            sols.iter()
+                .map(|s| Ok(shape_of(checker.capsules(&s.q, modes)?)))
+                .collect()
+        };
+        let (sa, sb) = (shapes(&a)?, shapes(&b)?);
+        Ok(sb.iter().all(|x| sa.iter().any(|y| same_shape(x, y))))
     }
 
     /// Golden-section search of the free angle in `free ± step`, following the branch nearest
@@ -337,6 +433,9 @@ impl CollisionModel {
             })?;
             if joint_gap(&s.q, &reference) > 4.0 * step + 0.5 {
                 return None;
+            }
+            if checker.collides(&s.q, modes).ok()?.is_some() {
+                return Some((f64::NEG_INFINITY, s));
             }
             Some((objective(checker, &s.q, modes), s))
         };
@@ -390,9 +489,24 @@ impl CollisionModel {
         let arm = self.arm();
         let mut out = Vec::new();
         let mut first_err = None;
+        let (lo, hi) = arm.spec().joint_ranges(modes);
+        let mut rng = SplitMix64::new(options.numeric.seed);
         for s in 0..options.starts.max(1) {
+            // The first start is the solver's own (the middle of the ranges, or the caller's);
+            // the others begin at random configurations, so they can end on other branches.
+            let initial = if s == 0 {
+                options.numeric.initial.clone()
+            } else {
+                Some(
+                    lo.iter()
+                        .zip(&hi)
+                        .map(|(a, b)| a + (b - a) * rng.next_f64())
+                        .collect(),
+                )
+            };
             let opts = NumericIkOptions {
                 seed: options.numeric.seed.wrapping_add(s),
+                initial,
                 ..options.numeric.clone()
             };
             let sol = match arm.ik_numeric(target, modes, &opts) {
@@ -415,10 +529,11 @@ impl CollisionModel {
                 continue;
             }
             match judge(checker, &solution.q, modes)? {
-                Verdict::Clear(clearance) => out.push(ClearSolution {
+                Verdict::Clear(clearance, gaps) => out.push(ClearSolution {
                     solution,
                     clearance,
                     free: None,
+                    gaps,
                 }),
                 Verdict::Hits(o) => *tally.objects.entry(o).or_default() += 1,
                 Verdict::SelfHit => tally.self_collisions += 1,

@@ -38,7 +38,7 @@ pub use capsules::{ArmCapsule, Piece, PieceKind, ScissorModel};
 pub use error::CollisionError;
 pub use ik::{ClearIkError, ClearIkOptions, ClearSolution};
 pub use model::{
-    Checker, Clearance, CollisionModel, Contact, ModelOptions, SelfClearance, SelfContact,
+    Checker, Clearance, CollisionModel, Contact, ModelOptions, SelfClearance, SelfContact, Survey,
     UR5_LINK_RADII,
 };
 pub use obstacle::Obstacle;

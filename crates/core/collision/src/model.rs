@@ -66,6 +66,17 @@ pub struct Clearance {
     pub object: usize,
 }
 
+/// What [`Checker::survey`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Survey {
+    /// A piece touches an obstacle.
+    Contact(Contact),
+    /// Clear of the scene, but two pieces touch.
+    SelfContact(SelfContact),
+    /// Clear of everything: the nearest obstacle (`None` without obstacles).
+    Clear(Option<Clearance>),
+}
+
 /// Two pieces of the arm touching each other.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SelfContact {
@@ -186,7 +197,12 @@ pub struct Checker<'m> {
     capsules: Vec<ArmCapsule>,
 }
 
-impl Checker<'_> {
+impl<'m> Checker<'m> {
+    /// The model it queries.
+    pub fn model(&self) -> &'m CollisionModel {
+        self.model
+    }
+
     /// The arm's capsules at `q` (base to tip), for drawing and other checks.
     pub fn capsules(
         &mut self,
@@ -219,6 +235,11 @@ impl Checker<'_> {
         keep: impl Fn(&Piece) -> bool,
     ) -> Result<Option<Contact>, KinematicsError> {
         self.capsules(q, modes)?;
+        Ok(self.contact_now(keep))
+    }
+
+    /// [`Checker::collides_where`] on the capsules of the last configuration.
+    fn contact_now(&self, keep: impl Fn(&Piece) -> bool) -> Option<Contact> {
         let m = self.model;
         for c in self.capsules.iter().filter(|c| keep(&c.piece)) {
             let reach = capsule_box(c, c.radius);
@@ -235,13 +256,13 @@ impl Checker<'_> {
                 |i| *m.obstacles[i].bounds(),
             );
             if let Some(object) = hit {
-                return Ok(Some(Contact {
+                return Some(Contact {
                     piece: c.piece,
                     object,
-                }));
+                });
             }
         }
-        Ok(None)
+        None
     }
 
     /// The closest capsule–obstacle pair with its signed gap; `None` for a scene without objects.
@@ -250,11 +271,21 @@ impl Checker<'_> {
         q: &[f64],
         modes: &ModeString,
     ) -> Result<Option<Clearance>, KinematicsError> {
+        self.clearance_where(q, modes, |_| true)
+    }
+
+    /// [`Checker::clearance`] over the pieces `keep` accepts.
+    pub fn clearance_where(
+        &mut self,
+        q: &[f64],
+        modes: &ModeString,
+        keep: impl Fn(&Piece) -> bool,
+    ) -> Result<Option<Clearance>, KinematicsError> {
         self.capsules(q, modes)?;
         let m = self.model;
         let best: Cell<Option<Clearance>> = Cell::new(None);
         let bound = || best.get().map_or(f64::INFINITY, |b| b.distance);
-        for c in &self.capsules {
+        for c in self.capsules.iter().filter(|c| keep(&c.piece)) {
             let own = capsule_box(c, 0.0);
             m.bvh.walk(
                 |b| {
@@ -279,6 +310,87 @@ impl Checker<'_> {
         Ok(best)
     }
 
+    /// The signed gap of every capsule to its nearest obstacle (`+∞` when there is none), in
+    /// [`Checker::capsules`] order, into `out` (cleared first).
+    pub fn piece_clearances(
+        &mut self,
+        q: &[f64],
+        modes: &ModeString,
+        out: &mut Vec<f64>,
+    ) -> Result<(), KinematicsError> {
+        self.capsules(q, modes)?;
+        self.gaps_now(out);
+        Ok(())
+    }
+
+    /// Everything collision-free IK asks of one configuration, from one forward pass: the
+    /// first obstacle contact; if none, the first self-contact; if none, every piece's gap
+    /// (into `gaps`, as [`Checker::piece_clearances`]) and the nearest obstacle.
+    pub fn survey(
+        &mut self,
+        q: &[f64],
+        modes: &ModeString,
+        gaps: &mut Vec<f64>,
+    ) -> Result<Survey, KinematicsError> {
+        self.capsules(q, modes)?;
+        gaps.clear();
+        if let Some(c) = self.contact_now(|_| true) {
+            return Ok(Survey::Contact(c));
+        }
+        if let Some(c) = self.self_contact_now() {
+            return Ok(Survey::SelfContact(c));
+        }
+        Ok(Survey::Clear(self.gaps_now(gaps)))
+    }
+
+    /// Every piece's gap (into `gaps`) and whether the arm touches itself, from one forward
+    /// pass (collision-free IK's continuous objective).
+    pub(crate) fn gaps_and_self_contact(
+        &mut self,
+        q: &[f64],
+        modes: &ModeString,
+        gaps: &mut Vec<f64>,
+    ) -> Result<bool, KinematicsError> {
+        self.capsules(q, modes)?;
+        self.gaps_now(gaps);
+        Ok(self.self_contact_now().is_some())
+    }
+
+    /// Per-piece gaps of the last configuration into `out`; returns the nearest pair.
+    fn gaps_now(&self, out: &mut Vec<f64>) -> Option<Clearance> {
+        let m = self.model;
+        out.clear();
+        let mut nearest: Option<Clearance> = None;
+        for c in &self.capsules {
+            let own = capsule_box(c, 0.0);
+            let best = Cell::new((f64::INFINITY, usize::MAX));
+            m.bvh.walk(
+                |b| {
+                    let gap = box_gap(b, &own);
+                    gap == 0.0 || gap - c.radius < best.get().0
+                },
+                |i| {
+                    let d = m.obstacles[i].signed_distance(&c.a, &c.b) - c.radius;
+                    if d < best.get().0 {
+                        best.set((d, i));
+                    }
+                    false
+                },
+                |i| *m.obstacles[i].bounds(),
+            );
+            let (d, object) = best.get();
+            out.push(d);
+            if object != usize::MAX && nearest.is_none_or(|n| d < n.distance) {
+                nearest = Some(Clearance {
+                    distance: d,
+                    piece: c.piece,
+                    object,
+                });
+            }
+        }
+        nearest
+    }
+
     /// The first pair of pieces found touching each other, among the pairs that are checked:
     /// those farther apart along the arm than their radii add up (nearer ones touch through the
     /// joints between them by construction; a scissor's rods never meet each other).
@@ -288,6 +400,10 @@ impl Checker<'_> {
         modes: &ModeString,
     ) -> Result<Option<SelfContact>, KinematicsError> {
         self.capsules(q, modes)?;
+        Ok(self.self_contact_now())
+    }
+
+    fn self_contact_now(&self) -> Option<SelfContact> {
         let mut found = None;
         self.each_self_pair(|a, b, sq| {
             let reach = a.radius + b.radius;
@@ -300,7 +416,7 @@ impl Checker<'_> {
             }
             false
         });
-        Ok(found)
+        found
     }
 
     /// The closest pair of pieces among those [`Checker::self_collides`] checks; `None` when

@@ -255,17 +255,16 @@ impl Arm {
     #[inline]
     pub(crate) fn walk_host<V: Visit>(h: &pbt_model::HostArm, q: &[f64], v: &mut V) -> Pose {
         let mut pose = Pose::identity();
-        let mut j = 0;
-        for k in 0..6 {
+        for (k, &qk) in q[..6].iter().enumerate() {
             v.joint(
-                j,
+                k,
                 JointAxis::Revolute {
                     origin: pose.p,
                     axis: pose.z(),
                 },
             );
             let start = pose.p;
-            pose.rz(q[j]);
+            pose.rz(qk);
             pose.tz(h.dh.d[k]);
             let elbow = pose.p;
             pose.tx(h.dh.a[k]);
@@ -284,7 +283,6 @@ impl Arm {
                 }
                 v.frame(0, FrameName::Host(k as u8 + 1), &pose);
             }
-            j += 1;
         }
         pose
     }

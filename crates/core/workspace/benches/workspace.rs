@@ -5,7 +5,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use pbt_collision::{CollisionModel, ModelOptions};
 use pbt_model::{ArmSpec, ModeString};
-use pbt_workspace::{analyse, Options, Stats, Subject};
+use pbt_workspace::{analyse, ranges, Options, Sampling, Stats, Subject};
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -52,18 +52,22 @@ fn bench(c: &mut Criterion) {
     g.finish();
 
     // Ratios in this run: the analysis against its collision checks alone (one thread).
-    let qs = pbt_model::sampling::sample_configurations(
-        &[-3.14, 0.0, -3.14, 0.0],
-        &[3.14, 3.14, 3.14, 3.14],
-        30_000,
-        7,
-    );
-    let modes: ModeString = "PP".parse().unwrap();
+    // The same configurations' checks, drawn per mode with the analysis's ranges.
+    let per_mode: Vec<(ModeString, Vec<Vec<f64>>)> = ModeString::enumerate(2)
+        .into_iter()
+        .map(|m| {
+            let (lo, hi) = ranges(&arm, &Subject::Units(m), &Sampling::Uniform).unwrap();
+            (
+                m,
+                pbt_model::sampling::sample_configurations(&lo, &hi, 30_000, 20240607),
+            )
+        })
+        .collect();
     let mut checker = model.checker();
     let t = Instant::now();
-    for _ in 0..4 {
-        for q in &qs {
-            black_box(checker.collides(q, &modes).unwrap());
+    for (modes, qs) in &per_mode {
+        for q in qs {
+            black_box(checker.collides(q, modes).unwrap());
         }
     }
     let checks = t.elapsed();
