@@ -16,13 +16,16 @@
 //! assert!((traj.sample(traj.duration()).q[1] - 0.6).abs() < 1e-12);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
-//! Obstacles are the next step: a [`Validity`] check on sampled states is already applied to
-//! every planned segment, so a collision checker plugs in without changing the planner's shape.
+//! Among obstacles, [`plan_path`] finds a collision-free [`GeometricPath`] across mode strings
+//! (RRT-Connect per mode string, switches at θ = 0, see [`modal`]) and [`Planner::time_path`]
+//! turns it into a trajectory under the same velocity, acceleration and torque limits.
 #![deny(missing_docs)]
 
+pub mod modal;
 mod quintic;
 mod torque;
 
+pub use modal::{plan_path, GeometricPath, PathError, PathOptions, PathStats};
 pub use quintic::{rest_to_rest_duration, JointQuintics, Quintic};
 pub use torque::MotorTorqueLimit;
 
@@ -174,6 +177,73 @@ impl Trajectory {
             modes: s.modes,
             segment: index,
         }
+    }
+}
+
+/// A waypoint of a densely sampled trajectory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Waypoint {
+    /// Time from the start `[s]`.
+    pub t: f64,
+    /// Modes in force.
+    pub modes: ModeString,
+    /// Joint values `[rad]`.
+    pub q: Vec<f64>,
+}
+
+impl Trajectory {
+    /// Waypoints dense enough to replay: along each motion no joint moves more than
+    /// `resolution` between consecutive waypoints; a clutch segment is two waypoints with the
+    /// same q, before (old modes) and after (new modes) its dwell.
+    pub fn waypoints(&self, resolution: f64) -> Vec<Waypoint> {
+        let mut out: Vec<Waypoint> = Vec::new();
+        let mut t0 = 0.0;
+        let mut modes_before = self.segments.first().map(|s| s.modes);
+        for seg in &self.segments {
+            match seg.kind {
+                SegmentKind::Move => {
+                    let d = seg
+                        .q_start
+                        .iter()
+                        .zip(&seg.q_end)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                    let n = (d / resolution.max(1e-9)).ceil().max(1.0) as usize;
+                    let first = usize::from(!out.is_empty());
+                    for k in first..=n {
+                        let s = k as f64 / n as f64;
+                        let q = seg
+                            .q_start
+                            .iter()
+                            .zip(&seg.q_end)
+                            .map(|(a, b)| a + (b - a) * s)
+                            .collect();
+                        out.push(Waypoint {
+                            t: t0 + seg.duration * quintic::time_of_progress(s),
+                            modes: seg.modes,
+                            q,
+                        });
+                    }
+                }
+                SegmentKind::ClutchEngage { .. } | SegmentKind::ClutchRelease { .. } => {
+                    if out.is_empty() {
+                        out.push(Waypoint {
+                            t: t0,
+                            modes: modes_before.unwrap_or(seg.modes),
+                            q: seg.q_start.clone(),
+                        });
+                    }
+                    out.push(Waypoint {
+                        t: t0 + seg.duration,
+                        modes: seg.modes,
+                        q: seg.q_end.clone(),
+                    });
+                }
+            }
+            modes_before = Some(seg.modes);
+            t0 += seg.duration;
+        }
+        out
     }
 }
 
@@ -384,6 +454,61 @@ impl Planner {
                 start.modes,
                 start.q.clone(),
                 q_goal.clone(),
+                0.0,
+            ));
+        }
+        let mut traj = Trajectory {
+            segments,
+            time_scale: 1.0,
+        };
+        self.scale_for_torque(&mut traj)?;
+        self.check_validity(&traj)?;
+        Ok(traj)
+    }
+
+    /// Times a collision-free path: a rest-to-rest quintic along each straight edge (the arm
+    /// stays on the checked line), a clutch segment at each switch, then the torque scaling
+    /// and the validity check of [`Planner::plan`].
+    pub fn time_path(&self, path: &GeometricPath) -> Result<Trajectory, PlanError> {
+        let mut segments = Vec::new();
+        for w in path.states.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            if a.modes == b.modes {
+                segments.push(self.move_segment(a.modes, &a.q, &b.q));
+                continue;
+            }
+            // One clutch segment per switching unit.
+            let mut modes = a.modes;
+            for i in 0..a.modes.len() {
+                if a.modes.get(i) == b.modes.get(i) {
+                    continue;
+                }
+                let mut m = modes.modes().to_vec();
+                m[i] = b.modes.modes()[i];
+                modes = ModeString::new(m).unwrap_or(modes);
+                let kind = match b.modes.modes()[i] {
+                    Mode::Bending => SegmentKind::ClutchEngage { unit: i },
+                    Mode::Prismatic => SegmentKind::ClutchRelease { unit: i },
+                };
+                segments.push(Segment::new(
+                    kind,
+                    modes,
+                    a.q.clone(),
+                    a.q.clone(),
+                    self.options.clutch_time,
+                ));
+            }
+        }
+        if segments.is_empty() {
+            let s = path.states.first().ok_or(PlanError::Invalid {
+                at_s: 0.0,
+                reason: "empty path".into(),
+            })?;
+            segments.push(Segment::new(
+                SegmentKind::Move,
+                s.modes,
+                s.q.clone(),
+                s.q.clone(),
                 0.0,
             ));
         }
