@@ -49,6 +49,8 @@ pub enum Command {
     /// Workspace analysis among obstacles (the paper's Fig. 8): reachable points, voxels,
     /// connected components, region counts, manipulability; tables, JSON, PNG, rerun.
     Workspace(crate::workspace::WorkspaceArgs),
+    /// A collision-free path among a scene's obstacles, switching modes where that helps.
+    Plan(crate::plan::PlanArgs),
 }
 
 #[derive(Debug, Args, Clone)]

@@ -5,6 +5,7 @@ mod driver;
 mod ipc;
 mod kin;
 mod launch;
+mod plan;
 mod plot;
 mod torque;
 mod workspace;
@@ -52,5 +53,6 @@ fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
         C::Hz(a) => ipc::hz(&a),
         C::Nodes(a) => ipc::nodes(&a),
         C::Workspace(a) => workspace::workspace(&a),
+        C::Plan(a) => plan::plan(&a),
     }
 }

@@ -111,6 +111,26 @@ impl JointQuintics {
     }
 }
 
+/// The normalised time τ ∈ [0, 1] at which a rest-to-rest quintic has covered the fraction `s`
+/// of its way (`10τ³ − 15τ⁴ + 6τ⁵ = s`, monotone, solved by bisection to 1e-12).
+pub fn time_of_progress(s: f64) -> f64 {
+    let s = s.clamp(0.0, 1.0);
+    if s == 0.0 || s == 1.0 {
+        return s;
+    }
+    let (mut lo, mut hi) = (0.0_f64, 1.0_f64);
+    for _ in 0..50 {
+        let m = 0.5 * (lo + hi);
+        let p = m * m * m * (10.0 + m * (-15.0 + 6.0 * m));
+        if p < s {
+            lo = m;
+        } else {
+            hi = m;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -161,21 +181,13 @@ mod tests {
         assert_eq!(m.eval(5.0), m.eval(2.0));
         assert_eq!(m.eval(-1.0), m.eval(0.0));
     }
-}
 
-/// The normalised time τ ∈ [0, 1] at which a rest-to-rest quintic has covered the fraction `s`
-/// of its way (`10τ³ − 15τ⁴ + 6τ⁵ = s`, monotone, solved by bisection to 1e-12).
-pub fn time_of_progress(s: f64) -> f64 {
-    let s = s.clamp(0.0, 1.0);
-    let (mut lo, mut hi) = (0.0_f64, 1.0_f64);
-    for _ in 0..50 {
-        let m = 0.5 * (lo + hi);
-        let p = m * m * m * (10.0 + m * (-15.0 + 6.0 * m));
-        if p < s {
-            lo = m;
-        } else {
-            hi = m;
+    #[test]
+    fn time_of_progress_inverts_the_rest_to_rest_profile() {
+        for k in 0..=20 {
+            let tau = k as f64 / 20.0;
+            let s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau));
+            assert!((super::time_of_progress(s) - tau).abs() < 1e-9, "{tau}");
         }
     }
-    0.5 * (lo + hi)
 }

@@ -114,9 +114,14 @@ fn the_same_seed_gives_the_same_path() {
     let m = model("table");
     let start = state("PP", [0.0, PI, 0.0, PI]);
     let goal = state("BB", [0.09345, 0.95162, -0.04525, 1.76230]);
-    let a = plan_path(&m, &start, &[goal.clone()], &PathOptions::default())
-        .unwrap()
-        .0;
+    let a = plan_path(
+        &m,
+        &start,
+        std::slice::from_ref(&goal),
+        &PathOptions::default(),
+    )
+    .unwrap()
+    .0;
     let b = plan_path(&m, &start, &[goal], &PathOptions::default())
         .unwrap()
         .0;
@@ -136,7 +141,7 @@ fn refusals_say_why() {
     match plan_path(
         &m,
         &state("BB", [0.0, 0.0, 0.0, 0.0]),
-        &[start.clone()],
+        std::slice::from_ref(&start),
         &PathOptions::default(),
     ) {
         Err(PathError::StartInCollision { what }) => assert!(what.contains("shelf"), "{what}"),

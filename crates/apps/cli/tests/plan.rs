@@ -1,0 +1,178 @@
+//! `pbt plan` as a user runs it; every path re-checked by `tools/workspace-ref/validate_path.py`,
+//! which shares no code with the planner (NumPy FK, its own exact segment–box distance).
+
+use serde_json::Value;
+use std::io::Write;
+use std::process::{Command, Output, Stdio};
+
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../..");
+
+fn pbt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pbt"))
+        .args(args)
+        .current_dir(ROOT)
+        .output()
+        .unwrap()
+}
+
+fn python() -> String {
+    std::env::var("PBT_PYTHON")
+        .ok()
+        .filter(|p| !p.is_empty())
+        .unwrap_or_else(|| "python3".into())
+}
+
+/// Plans and hands the JSON to the independent validator; returns the plan.
+fn plan_checked(scene: &str, from: &str, to: &str) -> Value {
+    let out = pbt(&[
+        "plan", "--scene", scene, "--from", from, "--to", to, "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let mut child = Command::new(python())
+        .arg("validate_path.py")
+        .args(["--scene", scene, "--goal", to])
+        .current_dir(format!("{ROOT}/tools/workspace-ref"))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(&out.stdout).unwrap();
+    let checked = child.wait_with_output().unwrap();
+    assert!(
+        checked.status.success(),
+        "{scene} {from} → {to}: {}{}",
+        String::from_utf8_lossy(&checked.stdout),
+        String::from_utf8_lossy(&checked.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+const FOLDED: &str = "PP:0,3.14159,0,3.14159";
+
+#[test]
+fn folded_to_behind_the_table_wall_bends_both_units() {
+    let v = plan_checked("table", FOLDED, "BB:0.09345,0.95162,-0.04525,1.76230");
+    assert_eq!(v["mode_switches"], 2);
+    let wps = v["waypoints"].as_array().unwrap();
+    // A switch is two waypoints at one q, before and after the clutch dwell.
+    let switch = wps
+        .windows(2)
+        .find(|w| w[0]["modes"] != w[1]["modes"])
+        .unwrap();
+    assert_eq!(switch[0]["q"], switch[1]["q"]);
+    assert!(switch[1]["t"].as_f64().unwrap() - switch[0]["t"].as_f64().unwrap() >= 0.25);
+    assert!(v["planning_time_us"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn into_the_tunnel_unfolds_and_bends() {
+    let v = plan_checked("tunnel", FOLDED, "BP:0,1.3,0,1.0");
+    assert_eq!(v["mode_switches"], 1);
+    let v = plan_checked("tunnel", "BP:0,1.2,0,1.0", "BP:0,-1.2,0,1.0");
+    assert_eq!(v["mode_switches"], 0, "no switch where none is needed");
+}
+
+#[test]
+fn the_same_seed_prints_the_same_path() {
+    let run = |seed: &str| {
+        let out = pbt(&[
+            "plan",
+            "--scene",
+            "tunnel",
+            "--from",
+            FOLDED,
+            "--to",
+            "BB:0,1.2,0,0.4",
+            "--seed",
+            seed,
+            "--json",
+        ]);
+        let mut v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        v.as_object_mut().unwrap().remove("planning_time_us");
+        v
+    };
+    assert_eq!(run("7"), run("7"));
+}
+
+#[test]
+fn a_target_by_position_and_the_refusals() {
+    let out = pbt(&[
+        "plan",
+        "--scene",
+        "table",
+        "--from",
+        FOLDED,
+        "--target",
+        "0.293,0.023,0.309",
+        "--json",
+    ]);
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["ok"], true, "{v}");
+    let last = v["waypoints"].as_array().unwrap().last().unwrap().clone();
+    let q: Vec<String> = last["q"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.to_string())
+        .collect();
+    let fk = pbt(&[
+        "fk",
+        "--modes",
+        last["modes"].as_str().unwrap(),
+        "--q",
+        &q.join(","),
+        "--json",
+    ]);
+    let ee: Value = serde_json::from_slice(&fk.stdout).unwrap();
+    for (k, want) in [0.293, 0.023, 0.309].iter().enumerate() {
+        assert!((ee["ee"][k].as_f64().unwrap() - want).abs() < 1e-9, "{ee}");
+    }
+    let refused = |args: &[&str], phrase: &str| {
+        let out = pbt(args);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["ok"], false);
+        let e = v["error"].as_str().unwrap();
+        assert!(e.contains(phrase), "`{phrase}` not in: {e}");
+    };
+    refused(
+        &[
+            "plan",
+            "--scene",
+            "table",
+            "--from",
+            FOLDED,
+            "--to",
+            "BB:0,0,0,0",
+            "--json",
+        ],
+        "the goal is in collision: unit 2 lower link touches `shelf`",
+    );
+    refused(
+        &[
+            "plan",
+            "--scene",
+            "table",
+            "--from",
+            FOLDED,
+            "--target",
+            "0.3,0,0.2",
+            "--json",
+        ],
+        "every branch collides with `front wall`",
+    );
+    refused(
+        &[
+            "plan", "--scene", "table", "--from", FOLDED, "--target", "2,0,0", "--json",
+        ],
+        "goal unreachable in any mode",
+    );
+    let bad = pbt(&["plan", "--from", "PP:0,1", "--to", FOLDED]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("has 4 joints"));
+}
