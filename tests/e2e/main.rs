@@ -59,6 +59,80 @@ fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
 
+/// A task file naming a scene and a target by object name: the planner plans around the
+/// table's obstacles (switching modes), the arm gets there and back as measured.
+#[test]
+fn a_task_among_a_scenes_obstacles_reaches_an_object_by_name() {
+    let ns = namespace("scene");
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("scene.rrd");
+    let task = root().join("tests/e2e/tasks/table_block.toml");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--record",
+            rrd.to_str().unwrap(),
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    );
+    let (code, out) = l.finish();
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("task: 2/2 steps"), "{out}");
+    assert!(
+        out.contains("planning among the 5 obstacle(s) of scene `table`"),
+        "{out}"
+    );
+    let goal_err: f64 = out
+        .split("max goal error ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no goal error in the summary: {out}"));
+    assert!(goal_err <= 20.0, "goal error {goal_err} mrad: {out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+    // The recording shows the obstacles and where the planned paths switch modes.
+    let check = std::process::Command::new(pbt_test_support::python())
+        .arg(root().join("tests/e2e/check_scene_rrd.py"))
+        .arg(&rrd)
+        .arg("table,front wall,block,post,shelf")
+        .output()
+        .expect("python3 with rerun-sdk");
+    let said = String::from_utf8_lossy(&check.stdout);
+    assert!(
+        check.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    assert!(said.contains("P→B") && said.contains("B→P"), "{said}");
+    std::fs::remove_dir_all(&dir).unwrap();
+    // An object the scene does not have stops the launch before anything starts.
+    let bad = std::env::temp_dir().join(format!("pbt-e2e-{}-badobject.toml", std::process::id()));
+    std::fs::write(&bad, "scene = \"table\"\n[[step]]\ntarget = \"bottle\"\n").unwrap();
+    let out = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
+        .args([
+            "launch",
+            ARM,
+            "--task",
+            bad.to_str().unwrap(),
+            "--rerun",
+            "off",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        e.contains("step[0].target") && e.contains("no object \"bottle\""),
+        "{e}"
+    );
+    let _ = std::fs::remove_file(&bad);
+}
+
 /// θ of a module as `pbt echo` decodes it from shared memory.
 fn module_theta(ns: &str, module: usize) -> f64 {
     let out = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))

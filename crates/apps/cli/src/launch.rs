@@ -20,6 +20,10 @@ pub struct LaunchArgs {
     /// Task file (`[[step]]` tables). By default, the paper's demonstration.
     #[arg(long)]
     pub task: Option<PathBuf>,
+    /// Work among this scene (a reference name or a scene file) instead of the config's or the
+    /// task file's `scene`: the planner plans around it.
+    #[arg(long)]
+    pub scene: Option<String>,
     /// Run no task: bring the arm up and hold (until --duration or Ctrl-C).
     #[arg(long, conflicts_with = "task")]
     pub idle: bool,
@@ -126,6 +130,11 @@ pub fn launch(a: &LaunchArgs) -> Result<ExitCode> {
                 .collect()
         }),
         bin_dir: std::env::var_os("PBT_BIN_DIR").map(PathBuf::from),
+        scene: match (&a.scene, &a.task) {
+            (Some(s), _) => Some(s.clone()),
+            (None, Some(task)) if !a.idle => Task::scene_of(task)?,
+            _ => None,
+        },
     };
     let mut launch = Launch::prepare(&opts, Box::new(std::io::stdout()))?;
     let task = if a.idle || !launch.config().processes.contains(&ProcessKind::Planner) {

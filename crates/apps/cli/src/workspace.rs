@@ -70,11 +70,7 @@ pub struct Run {
 
 /// A reference scene by name, else a scene file.
 pub fn resolve_scene(name: &str) -> Result<Scene> {
-    let looks_like_path = name.contains('/') || name.ends_with(".toml");
-    if looks_like_path || std::path::Path::new(name).is_file() {
-        return Ok(pbt_scene::load(name)?);
-    }
-    Ok(pbt_scene::reference(name)?)
+    Ok(pbt_scene::resolve(name)?)
 }
 
 fn subjects(spec: &ArmSpec, modes: Option<&[String]>) -> Result<Vec<Subject>> {

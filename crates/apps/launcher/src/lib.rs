@@ -48,6 +48,8 @@ pub struct LaunchOptions {
     pub processes: Option<Vec<ProcessKind>>,
     /// Where the pbt binaries and plugins are; by default, beside the running executable.
     pub bin_dir: Option<PathBuf>,
+    /// The scene to work among, instead of the config's `scene` (a reference name or a file).
+    pub scene: Option<String>,
 }
 
 struct Managed {

@@ -100,6 +100,9 @@ pub(crate) fn process_specs(
                         cfg.connect_url.clone().unwrap_or_default(),
                     ]),
                 }
+                if let Some(scene) = &spec.scene {
+                    args.extend(["--scene".to_string(), scene.clone()]);
+                }
                 out.push(ProcessSpec {
                     name: "logger".into(),
                     program: program(ProcessKind::Logger)?,
@@ -161,6 +164,9 @@ pub(crate) fn process_specs(
                     "--settle-timeout-s".to_string(),
                     cfg.settle_timeout_s.to_string(),
                 ]);
+                if let Some(scene) = &spec.scene {
+                    args.extend(["--scene".to_string(), scene.clone()]);
+                }
                 out.push(ProcessSpec {
                     name: "planner".into(),
                     program: program(ProcessKind::Planner)?,

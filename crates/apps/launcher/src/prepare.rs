@@ -16,7 +16,14 @@ impl Launch {
         opts: &LaunchOptions,
         out: Box<dyn Write + Send>,
     ) -> Result<Launch, LaunchError> {
-        let spec = pbt_model::load(&opts.config)?;
+        let mut spec = pbt_model::load(&opts.config)?;
+        if let Some(scene) = &opts.scene {
+            spec.scene = Some(scene.clone());
+        }
+        // A scene that does not load stops the launch here, naming file, line and field.
+        if let Some(scene) = &spec.scene {
+            pbt_scene::resolve(scene)?;
+        }
         let text =
             std::fs::read_to_string(&opts.config).map_err(|source| pbt_model::ConfigError::Io {
                 path: opts.config.clone(),

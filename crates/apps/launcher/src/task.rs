@@ -22,9 +22,14 @@ pub struct Step {
     /// Joint goal `[rad]` (needs `modes`).
     #[serde(default)]
     pub joint: Option<Vec<f64>>,
-    /// End-effector target `[m]`.
+    /// End-effector target: `[x, y, z]` `[m]`, or the name of an object of the scene (the
+    /// tool goes `above` its bounding box's top centre).
     #[serde(default)]
-    pub target: Option<[f64; 3]>,
+    pub target: Option<Target>,
+    /// For an object target: how far above the object's top the tool goes `[m]`. By default
+    /// 0.05 m.
+    #[serde(default)]
+    pub above: Option<f64>,
     /// Modes of the goal; for a target, `any` searches every mode string.
     #[serde(default)]
     pub modes: Option<String>,
@@ -39,17 +44,44 @@ pub struct Step {
     pub wait: Option<f64>,
 }
 
+/// Where a step sends the tool.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum Target {
+    /// A point, world frame `[m]`.
+    Point([f64; 3]),
+    /// An object of the scene, by name (`"bottle"`).
+    Object(String),
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct TaskFile {
+    scene: Option<String>,
     step: Vec<Step>,
 }
 
 /// A sequence of steps.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Task {
-    /// The steps in order.
+    /// The steps in order (object targets already turned into points).
     pub steps: Vec<Step>,
+}
+
+/// Default height of the tool over an object target's top `[m]`.
+pub const ABOVE_OBJECT_M: f64 = 0.05;
+
+/// A task file's `scene` as the launch needs it: a reference name, or a file path made
+/// relative to the task file's directory.
+fn scene_from(raw: Option<String>, path: &Path) -> Option<String> {
+    raw.map(|s| {
+        if s.contains('/') || s.ends_with(".toml") {
+            let base = path.parent().unwrap_or(Path::new("."));
+            base.join(&s).to_string_lossy().into_owned()
+        } else {
+            s
+        }
+    })
 }
 
 impl Task {
@@ -60,16 +92,63 @@ impl Task {
             source,
         })?;
         let f: TaskFile = pbt_model::parse_as(&text, path)?;
-        let task = Task { steps: f.step };
+        let scene_name = scene_from(f.scene, path).or_else(|| spec.scene.clone());
+        let mut task = Task { steps: f.step };
+        let invalid = |i: usize, field: &str, reason: String| pbt_model::ConfigError::Invalid {
+            path: path.to_path_buf(),
+            line: None,
+            unit: None,
+            field: format!("step[{i}].{field}"),
+            reason,
+        };
         task.check(spec)
-            .map_err(|(i, field, reason)| pbt_model::ConfigError::Invalid {
-                path: path.to_path_buf(),
-                line: None,
-                unit: None,
-                field: format!("step[{i}].{field}"),
-                reason,
-            })?;
+            .map_err(|(i, field, reason)| invalid(i, field, reason))?;
+        // Object targets become points over the object.
+        let mut scene = None;
+        for (i, step) in task.steps.iter_mut().enumerate() {
+            let Some(Target::Object(name)) = &step.target else {
+                continue;
+            };
+            let Some(scene_name) = &scene_name else {
+                let reason = format!("target {name:?} names an object, but neither the task nor the arm config names a scene");
+                return Err(invalid(i, "target", reason));
+            };
+            if scene.is_none() {
+                scene = Some(pbt_scene::resolve(scene_name)?);
+            }
+            let sc = scene.as_ref().expect("loaded above");
+            let Some(object) = sc.object(name) else {
+                let known: Vec<&str> = sc.objects.iter().map(|o| o.name.as_str()).collect();
+                let reason = format!(
+                    "scene `{}` has no object {name:?} (it has: {})",
+                    sc.name,
+                    known.join(", ")
+                );
+                return Err(invalid(i, "target", reason));
+            };
+            let above = step.above.unwrap_or(ABOVE_OBJECT_M);
+            if !(above.is_finite() && above >= 0.0) {
+                return Err(invalid(
+                    i,
+                    "above",
+                    format!("{above}: must be finite and ≥ 0"),
+                ));
+            }
+            let b = object.shape.bounding_box();
+            let c = (b.lo + b.hi) * 0.5;
+            step.target = Some(Target::Point([c.x, c.y, b.hi.z + above]));
+        }
         Ok(task)
+    }
+
+    /// The `scene` a task file names, if any (read before the launch starts its processes).
+    pub fn scene_of(path: &Path) -> Result<Option<String>, pbt_model::ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| pbt_model::ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let f: TaskFile = pbt_model::parse_as(&text, path)?;
+        Ok(scene_from(f.scene, path))
     }
 
     fn check(&self, spec: &ArmSpec) -> Result<(), (usize, &'static str, String)> {
@@ -162,6 +241,7 @@ impl Task {
             name: Some(name.to_string()),
             joint: None,
             target: None,
+            above: None,
             modes: None,
             switch: None,
             gripper: None,
@@ -179,7 +259,7 @@ impl Task {
                     ..step("transform to bending")
                 },
                 Step {
-                    target: Some(arm),
+                    target: Some(Target::Point(arm)),
                     modes: Some(letters(Mode::Bending)),
                     ..step("reach the bottle")
                 },
@@ -413,10 +493,13 @@ impl TaskRunner {
             for (j, v) in q.iter().enumerate().take(MAX_JOINTS) {
                 req.q_goal[j] = *v;
             }
-        } else if let Some(t) = step.target {
+        } else if let Some(t) = &step.target {
+            let Target::Point(t) = t else {
+                return Err(format!("target {t:?} was not resolved to a point"));
+            };
             req.kind = RequestKind::PositionGoal as u8;
             req.modes_goal = bits(step.modes.as_deref().unwrap_or("any"))?;
-            req.ee_goal.position_m = t;
+            req.ee_goal.position_m = *t;
         } else if let Some(m) = &step.switch {
             req.kind = RequestKind::ModeSwitch as u8;
             req.modes_goal = bits(m)?;

@@ -89,6 +89,7 @@ struct RawArm {
     launch: toml::Table,
     #[serde(default)]
     plugin_dirs: Vec<PathBuf>,
+    scene: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -270,6 +271,15 @@ impl Builder<'_> {
         let mut spec = ArmSpec::from_units(raw.name.as_deref().unwrap_or("arm"), Vec::new());
         let base = self.path.parent().unwrap_or(Path::new("."));
         spec.plugin_dirs = raw.plugin_dirs.iter().map(|d| base.join(d)).collect();
+        // A name without a path separator or `.toml` is a reference scene; a file is resolved
+        // against the config's directory.
+        spec.scene = raw.scene.map(|s| {
+            if s.contains('/') || s.ends_with(".toml") {
+                base.join(&s).to_string_lossy().into_owned()
+            } else {
+                s
+            }
+        });
         for (name, mut m) in raw.motor_specs {
             m.name.clone_from(&name);
             for (field, v) in [

@@ -234,6 +234,10 @@ pub struct ArmSpec {
     /// `plugin_dirs`: directories plugins may be loaded from besides the build's own (relative
     /// ones are resolved against the config file's directory).
     pub plugin_dirs: Vec<PathBuf>,
+    /// `scene`: the obstacles the arm works among, a reference scene's name (`table`) or a
+    /// scene file (relative ones resolved against the config file's directory); the planner
+    /// plans around it and the logger draws it. `None`: free space.
+    pub scene: Option<String>,
     /// File it was read from.
     pub source: Option<PathBuf>,
 }
@@ -262,6 +266,7 @@ impl ArmSpec {
             motor_specs,
             launch: toml::Table::new(),
             plugin_dirs: Vec::new(),
+            scene: None,
             source: None,
         }
     }

@@ -27,5 +27,5 @@ mod shape;
 
 pub use file::{load, parse};
 pub use pbt_model::ConfigError;
-pub use reference::{reference, REFERENCE_SCENES};
+pub use reference::{reference, resolve, REFERENCE_SCENES};
 pub use shape::{Aabb, Nominal, Object, Region, Scene, Shape};

@@ -21,14 +21,13 @@ mod error;
 mod voxel;
 
 pub use error::WorkspaceError;
-pub use voxel::{components, voxel_of};
+pub use voxel::{components, voxel_of, VoxelHasher, VoxelSet};
 
 use pbt_collision::{CollisionModel, PieceKind};
 use pbt_kinematics::MAX_DOF;
 use pbt_model::{sampling::SplitMix64, ArmSpec, ModeString};
 use pbt_scene::{Nominal, Scene};
 use rayon::prelude::*;
-use std::collections::HashSet;
 use std::f64::consts::PI;
 
 /// Bins of the manipulability histogram.
@@ -255,7 +254,7 @@ pub fn analyse(
         w_hist: [0; W_BINS],
         points: Vec::new(),
     };
-    let mut occupied = HashSet::new();
+    let mut occupied = VoxelSet::default();
     for point in per_chunk.iter().flatten().flatten() {
         stats.n_free += 1;
         let p = point.p.into();

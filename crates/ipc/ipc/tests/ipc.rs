@@ -443,7 +443,7 @@ fn introspection_lists_decodes_and_measures() {
     assert_eq!(planner["pattern"], "rpc");
     assert_eq!(
         planner["type"],
-        "pbt::PlannerRequest.v1 -> pbt::PlannerReply.v1"
+        "pbt::PlannerRequest.v1 -> pbt::PlannerReply.v2"
     );
     assert_eq!(planner["publishers"], 1, "one server: {planner}");
     let table = tool_output(&arm, &["topics"]);

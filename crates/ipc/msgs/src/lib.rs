@@ -76,7 +76,7 @@ pub const FRAMES_PER_UNIT: usize = 4;
 /// Frames in [`ArmKinematics::frames`].
 pub const MAX_FRAMES: usize = FRAMES_PER_UNIT * MAX_UNITS;
 /// Most segments inline in a [`PlannerReply`].
-pub const MAX_SEGMENTS: usize = 8;
+pub const MAX_SEGMENTS: usize = 32;
 
 macro_rules! layouts {
     ($($t:ty => $size:expr, $align:expr;)*) => {
@@ -99,7 +99,7 @@ layouts! {
     DynamicsOutput => 1048, 8;
     TrajectorySegment => 1112, 8;
     PlannerRequest => 456, 8;
-    PlannerReply => 8992, 8;
+    PlannerReply => 35792, 8;
     Heartbeat => 304, 8;
     Event => 152, 8;
 }

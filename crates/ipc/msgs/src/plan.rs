@@ -236,7 +236,7 @@ impl ReplyStatus {
 
 message! {
     /// The planner's answer to a [`PlannerRequest`], with the trajectory inline.
-    pub struct PlannerReply = "pbt::PlannerReply.v1", qos = qos::LOSSLESS;
+    pub struct PlannerReply = "pbt::PlannerReply.v2", qos = qos::LOSSLESS;
     {
         /// Sequence and send time.
         pub header: Header,
@@ -252,8 +252,8 @@ message! {
         pub trajectory_id: u64,
         /// Time spent planning `[ns]`.
         pub planning_time_ns: u64,
-        /// Short explanation, empty on success.
-        pub message: FixedStr<48>,
+        /// Why there is no trajectory (e.g. what the goal collides with), empty on success.
+        pub message: FixedStr<160>,
         /// The trajectory, first `n_segments` valid.
         pub segments: [TrajectorySegment; MAX_SEGMENTS],
     }

@@ -11,6 +11,8 @@ pub const FRAMES_ROOT: &str = "world/arm/frames";
 pub const EE_TRAIL: &str = "world/arm/ee_trail";
 /// The end-effector path of the newest planned trajectory.
 pub const PLANNED_PATH: &str = "world/arm/planned_path";
+/// The planned trajectory's mode switches (points labelled `unit 2 P→B`).
+pub const PLANNED_SWITCHES: &str = "world/arm/planned_switches";
 /// Events of every node as a text log.
 pub const EVENTS: &str = "events";
 /// The logger's own messages (gaps, drops, new publishers).

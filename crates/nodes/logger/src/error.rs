@@ -15,6 +15,14 @@ pub enum LogError {
         #[source]
         cause: Box<dyn std::error::Error + Send + Sync>,
     },
+    /// The arm's scene could not be read.
+    #[error("scene {name}: {reason}")]
+    Scene {
+        /// The config's `scene`.
+        name: String,
+        /// Why (file, line and field).
+        reason: String,
+    },
 }
 
 impl LogError {

@@ -403,8 +403,9 @@ impl PlannedPaths {
         }
     }
 
-    /// Takes one segment; the path once its trajectory is complete.
-    pub fn add(&mut self, seg: &pbt_msgs::TrajectorySegment) -> Option<Vec<[f32; 3]>> {
+    /// Takes one segment; once its trajectory is complete, the tool's path and the mode
+    /// switches on it (where, and e.g. `unit 2 P→B`).
+    pub fn add(&mut self, seg: &pbt_msgs::TrajectorySegment) -> Option<PlannedPath> {
         let list = self.pending.entry(seg.trajectory_id).or_default();
         list.push(*seg);
         if (list.len() as u32) < seg.segment_count {
@@ -416,11 +417,26 @@ impl PlannedPaths {
         self.pending.retain(|id, _| *id > seg.trajectory_id);
         let n_units = self.arm.spec().n_units();
         let mut points = Vec::new();
+        let mut switches = Vec::new();
+        let mut previous: Option<pbt_model::ModeString> = None;
         for s in &segs {
             let n = usize::from(s.n_joints).min(pbt_msgs::MAX_JOINTS);
             let Ok(modes) = pbt_model::ModeString::from_bits(s.modes, n_units) else {
                 continue;
             };
+            if let Some(before) = previous.filter(|b| *b != modes) {
+                if let Ok(p) = self.arm.ee(&s.q_start[..n], &modes) {
+                    let units: Vec<String> = (0..n_units)
+                        .filter(|&i| before.get(i) != modes.get(i))
+                        .map(|i| {
+                            let (a, b) = (before.modes()[i].letter(), modes.modes()[i].letter());
+                            format!("unit {} {a}→{b}", i + 1)
+                        })
+                        .collect();
+                    switches.push(([p.x as f32, p.y as f32, p.z as f32], units.join(", ")));
+                }
+            }
+            previous = Some(modes);
             let dur = s.duration_ns as f64 * 1e-9;
             let motion = pbt_planning::JointQuintics::new(
                 [&s.q_start[..n], &s.qd_start[..n], &s.qdd_start[..n]],
@@ -436,19 +452,44 @@ impl PlannedPaths {
                 }
             }
         }
-        (points.len() >= 2).then_some(points)
+        (points.len() >= 2).then_some(PlannedPath { points, switches })
     }
 }
 
+/// A planned trajectory as the logger draws it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedPath {
+    /// The tool's path, sampled along every segment.
+    pub points: Vec<[f32; 3]>,
+    /// Each mode switch: where the tool is, and which units switch which way.
+    pub switches: Vec<([f32; 3], String)>,
+}
+
 impl Geometry {
-    /// Logs the planned end-effector path (replacing the previous plan's).
+    /// Logs the planned end-effector path and its mode switches (replacing the previous
+    /// plan's).
     pub fn log_planned_path(
         &mut self,
         rec: &RecordingStream,
         t: RowTime,
-        points: Vec<[f32; 3]>,
+        path: PlannedPath,
     ) -> Result<(), LogError> {
-        let columns = rerun::LineStrips3D::new([points])
+        // One row of n points (an empty row clears the previous plan's switches).
+        let (at, labels): (Vec<[f32; 3]>, Vec<String>) = path.switches.into_iter().unzip();
+        let n = at.len();
+        let columns = rerun::Points3D::new(at)
+            .with_labels(labels)
+            .with_radii(vec![0.012f32; n])
+            .with_colors(vec![rerun::Color::from_rgb(245, 130, 48); n])
+            .columns([n])
+            .map_err(|e| LogError::rerun(entity::PLANNED_SWITCHES, e))?;
+        rec.send_columns(
+            entity::PLANNED_SWITCHES,
+            crate::columns::index_of(t),
+            columns,
+        )
+        .map_err(|e| LogError::rerun(entity::PLANNED_SWITCHES, e))?;
+        let columns = rerun::LineStrips3D::new([path.points])
             .with_radii([0.003f32])
             .with_colors([rerun::Color::from_rgb(60, 180, 75)])
             .columns_of_unit_batches()

@@ -24,6 +24,7 @@ pub mod geometry;
 pub mod receiver;
 pub mod recorder;
 pub mod run;
+pub mod scene;
 pub mod sink;
 pub mod stats;
 

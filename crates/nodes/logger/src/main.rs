@@ -68,6 +68,10 @@ struct Args {
     /// rerun recording id (a viewer merges recordings with the same id).
     #[arg(long)]
     recording_id: Option<String>,
+    /// Draw this scene's obstacles (a reference name or a scene file) instead of the config's
+    /// `scene`.
+    #[arg(long)]
+    scene: Option<String>,
     /// Print the summary as one JSON line too.
     #[arg(long)]
     json: bool,
@@ -87,6 +91,10 @@ fn main_inner() -> anyhow::Result<()> {
     let args = Args::parse();
     let spec = pbt_model::load(&args.config)
         .with_context(|| format!("reading the arm config {}", args.config.display()))?;
+    let mut spec = spec;
+    if let Some(scene) = &args.scene {
+        spec.scene = Some(scene.clone());
+    }
     let namespace = args.namespace.resolve(Some(&spec.name))?;
     let namespace_name = namespace.arm().to_string();
     let viewer = match (&args.connect, args.spawn) {

@@ -316,6 +316,14 @@ impl Recorder {
     ) -> Result<Self, LogError> {
         rec.log_static(entity::WORLD, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
             .map_err(|e| LogError::rerun(entity::WORLD, e))?;
+        if let Some(name) = &spec.scene {
+            // The launch checked the scene already; a logger started alone says why it cannot.
+            let scene = pbt_scene::resolve(name).map_err(|e| LogError::Scene {
+                name: name.clone(),
+                reason: e.to_string(),
+            })?;
+            crate::scene::log_scene(&rec, &scene)?;
+        }
         let modules = (1..=spec.n_units())
             .map(|k| ModuleSeries::new(k, spec))
             .collect();
@@ -490,8 +498,8 @@ impl Recorder {
                 if let SeqStatus::Gap { missed } = st {
                     self.stats.missed[kind] += missed;
                 }
-                if let Some(points) = self.planned.add(&seg) {
-                    self.geometry.log_planned_path(&self.rec, t, points)?;
+                if let Some(path) = self.planned.add(&seg) {
+                    self.geometry.log_planned_path(&self.rec, t, path)?;
                 }
             }
             Sample::Event(e, st) => {

@@ -4,7 +4,7 @@
 //! clutch segments until the modules report the new mode, pauses while a module is silent, and
 //! reports progress as events.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Parser;
 use nalgebra::Vector3;
 use pbt_ipc::arm::{module_state_subscribers, ArmState};
@@ -42,6 +42,13 @@ struct Args {
     /// Time the arm has after a trajectory's end to come within the tolerance [s].
     #[arg(long, default_value_t = 3.0)]
     settle_timeout_s: f64,
+    /// Plan around this scene (a reference name or a scene file). By default the arm config's
+    /// `scene`; none: free space.
+    #[arg(long)]
+    scene: Option<String>,
+    /// Give up on a plan among obstacles after this long [ms].
+    #[arg(long, default_value_t = 2000)]
+    plan_budget_ms: u64,
 }
 
 /// Fault bits under which a module holds by itself (e-stop, latched feedback or driver
@@ -126,6 +133,26 @@ fn run(args: Args) -> Result<()> {
     let arm = Arm::new(&spec);
     let planner =
         Planner::new(arm.clone()).with_torque_limit(pbt_planning::MotorTorqueLimit::new(&spec)?);
+    let scene = match args.scene.as_ref().or(spec.scene.as_ref()) {
+        Some(name) => {
+            let scene = pbt_scene::resolve(name).with_context(|| format!("scene {name}"))?;
+            let options = pbt_collision::ModelOptions::for_scene(&scene);
+            let model = pbt_collision::CollisionModel::new(&spec, &scene, options)
+                .with_context(|| format!("scene `{}`", scene.name))?;
+            eprintln!(
+                "pbt-planner-node: planning among the {} obstacle(s) of scene `{}`",
+                scene.objects.len(),
+                scene.name
+            );
+            Some(model)
+        }
+        None => None,
+    };
+    let path_options = pbt_planning::PathOptions {
+        time_budget: Duration::from_millis(args.plan_budget_ms),
+        ..pbt_planning::PathOptions::default()
+    };
+    let obstacles = scene.as_ref().map(|m| (m, &path_options));
     let n_units = spec.n_units();
     let host = spec.host_dof();
     let states = module_state_subscribers(&node, &ns, n_units)?;
@@ -188,7 +215,7 @@ fn run(args: Args) -> Result<()> {
         // Planning requests.
         while let Some(req) = server.try_next()? {
             let r = *req.request();
-            let reply = plan(&planner, &r, measured.as_ref().map(|js| (js.q.as_slice(), js.modes)), n_units, &mut next_id);
+            let reply = plan(&planner, obstacles, &r, measured.as_ref().map(|js| (js.q.as_slice(), js.modes)), n_units, &mut next_id);
             req.reply(&reply)?;
         }
         // Trajectories to execute.
@@ -335,8 +362,70 @@ fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
+/// A scene's collision model and how to search it.
+type Obstacles<'a> = Option<(
+    &'a pbt_collision::CollisionModel,
+    &'a pbt_planning::PathOptions,
+)>;
+
+/// Among obstacles: a collision-free path to the goal (an end-effector goal: to any of the
+/// collision-free IK solutions), timed by the planner.
+fn plan_among(
+    planner: &Planner,
+    model: &pbt_collision::CollisionModel,
+    options: &pbt_planning::PathOptions,
+    start: &State,
+    goal: &Goal,
+) -> Result<pbt_planning::Trajectory, (ReplyStatus, String)> {
+    let goals = match goal {
+        Goal::Joint { q, modes } => vec![State {
+            q: q.clone(),
+            modes: *modes,
+        }],
+        Goal::Position { target, modes } => {
+            let ik = pbt_collision::ClearIkOptions::default();
+            match model.ik_clear(target, modes.as_ref(), &ik) {
+                Ok(s) => s
+                    .into_iter()
+                    .map(|s| State {
+                        q: s.solution.q,
+                        modes: s.solution.modes,
+                    })
+                    .collect(),
+                Err(e @ pbt_collision::ClearIkError::Blocked { .. }) => {
+                    return Err((ReplyStatus::Infeasible, format!("goal in collision: {e}")))
+                }
+                Err(e) => return Err((ReplyStatus::Unreachable, format!("unreachable: {e}"))),
+            }
+        }
+    };
+    // A measured start may sit a hair beyond a limit (θ = −1e-5 folded out): clamp it in.
+    let (lo, hi) = planner.arm().spec().joint_ranges(&start.modes);
+    let start = State {
+        q: start
+            .q
+            .iter()
+            .enumerate()
+            .map(|(j, v)| v.clamp(lo[j], hi[j]))
+            .collect(),
+        modes: start.modes,
+    };
+    let (path, _) = pbt_planning::plan_path(model, &start, &goals, options).map_err(|e| {
+        let status = match e {
+            pbt_planning::PathError::GoalUnreachable(_) => ReplyStatus::Unreachable,
+            pbt_planning::PathError::Input { .. } => ReplyStatus::BadRequest,
+            _ => ReplyStatus::Infeasible,
+        };
+        (status, e.to_string())
+    })?;
+    planner
+        .time_path(&path)
+        .map_err(|e| (ReplyStatus::Infeasible, e.to_string()))
+}
+
 fn plan(
     planner: &Planner,
+    obstacles: Obstacles<'_>,
     r: &PlannerRequest,
     measured: Option<(&[f64], ModeString)>,
     n_units: usize,
@@ -418,18 +507,25 @@ fn plan(
             )
         }
     };
-    let traj = match planner.plan(&start, &goal) {
+    let planned = match obstacles {
+        Some((model, options)) => plan_among(planner, model, options, &start, &goal),
+        None => planner.plan(&start, &goal).map_err(|e| match e {
+            PlanError::Unreachable(_) => (ReplyStatus::Unreachable, e.to_string()),
+            _ => (ReplyStatus::Infeasible, e.to_string()),
+        }),
+    };
+    let traj = match planned {
         Ok(t) => t,
-        Err(e @ PlanError::Unreachable(_)) => {
-            return reply_error(r, ReplyStatus::Unreachable, &e.to_string())
-        }
-        Err(e) => return reply_error(r, ReplyStatus::Infeasible, &e.to_string()),
+        Err((status, why)) => return reply_error(r, status, &why),
     };
     if traj.segments().len() > MAX_SEGMENTS {
         return reply_error(
             r,
             ReplyStatus::Infeasible,
-            "trajectory needs more segments than a reply holds",
+            &format!(
+                "the trajectory needs {} segments, a reply holds {MAX_SEGMENTS}",
+                traj.segments().len()
+            ),
         );
     }
     let id = *next_id;
