@@ -139,7 +139,10 @@ fn plan_value(a: &PlanArgs) -> Result<std::result::Result<Value, String>> {
         Ok(p) => p,
         Err(e) => return Ok(Err(e.to_string())),
     };
-    let planner = Planner::new(Arm::new(&spec));
+    // Timed within the velocity, acceleration and motor-torque limits (the dynamics library).
+    let planner = Planner::new(Arm::new(&spec)).with_torque_limit(
+        pbt_planning::MotorTorqueLimit::new(&spec).context("the arm's motor torque limits")?,
+    );
     let traj = match planner.time_path(&path) {
         Ok(t) => t,
         Err(e) => return Ok(Err(e.to_string())),

@@ -3,7 +3,8 @@
 //! 0, 1 and 2 mode switches (collision-free SplitMix64 samples). Pairs are screened for
 //! connectivity by a 20× longer search; the ones it cannot solve count apart. Reported per
 //! family: success on screened pairs, median / p95 planning time, path length, switches, and a
-//! mode-blind planner (no switches allowed, the paper's setting) on the same pairs.
+//! mode-blind planner (no switches allowed, the paper's setting) and the `rrt` crate's dual
+//! RRT-Connect (fixed modes, the same collision checker) on the same pairs.
 
 use pbt_collision::{CollisionModel, ModelOptions};
 use pbt_model::sampling::SplitMix64;
@@ -57,6 +58,30 @@ fn free_state(model: &CollisionModel, modes: ModeString, rng: &mut SplitMix64) -
     }
 }
 
+/// The `rrt` crate's dual RRT-Connect on the same checker, fixed modes. It checks nodes only,
+/// so its extension is the edge resolution (0.01 rad) for paths valid by the same rule.
+fn rrt_crate(model: &CollisionModel, start: &State, goal: &State) -> bool {
+    let (lo, hi) = model.arm().spec().joint_ranges(&start.modes);
+    let rng = std::cell::RefCell::new(SplitMix64::new(5));
+    let checker = std::cell::RefCell::new(model.checker());
+    let modes = start.modes;
+    let deadline = Instant::now() + Duration::from_secs(2);
+    let is_free = |q: &[f64]| {
+        let mut c = checker.borrow_mut();
+        Instant::now() < deadline
+            && c.collides(q, &modes).ok().flatten().is_none()
+            && c.self_collides(q, &modes).ok().flatten().is_none()
+    };
+    let sample = || {
+        let mut r = rng.borrow_mut();
+        lo.iter()
+            .zip(&hi)
+            .map(|(a, b)| a + (b - a) * r.next_f64())
+            .collect::<Vec<f64>>()
+    };
+    rrt::dual_rrt_connect(&start.q, &goal.q, is_free, sample, 0.01, 20_000).is_ok()
+}
+
 fn modes(s: &str) -> ModeString {
     s.parse().expect("modes")
 }
@@ -105,6 +130,7 @@ fn main() {
             let (mut solved, mut screened) = (0, 0);
             let (mut times, mut lengths, mut switches) = (Vec::new(), Vec::new(), Vec::new());
             let (mut blind_ok, mut blind_times) = (0, Vec::new());
+            let (mut rrt_ok, mut rrt_times) = (0, Vec::new());
             for _ in 0..PAIRS {
                 let start = free_state(&model, modes(from), &mut rng);
                 let goal = free_state(&model, modes(to), &mut rng);
@@ -128,12 +154,18 @@ fn main() {
                         blind_ok += 1;
                         blind_times.push(t.elapsed().as_secs_f64() * 1e6);
                     }
+                    let t = Instant::now();
+                    if rrt_crate(&model, &start, &goal) {
+                        rrt_ok += 1;
+                        rrt_times.push(t.elapsed().as_secs_f64() * 1e6);
+                    }
                 }
             }
             let blind_text = if from == to {
                 format!(
-                    "{blind_ok}/{screened} solved, median {:.0} µs",
-                    percentile(&mut blind_times, 0.5)
+                    "{blind_ok}/{screened} solved, median {:.0} µs; rrt 0.7 crate {rrt_ok}/{screened}, median {:.0} µs",
+                    percentile(&mut blind_times, 0.5),
+                    percentile(&mut rrt_times, 0.5)
                 )
             } else {
                 "cannot change modes".into()

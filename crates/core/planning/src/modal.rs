@@ -364,9 +364,11 @@ impl Search<'_> {
 
     /// Random shortcuts inside each stretch of equal modes (switch states stay).
     fn shortcut(&mut self, path: &mut Vec<State>) {
+        // Stops early once shortcuts keep failing (each failed try costs a whole edge check).
+        let mut misses = 0;
         for _ in 0..self.options.shortcut_rounds {
-            if path.len() < 3 || self.out_of_time() {
-                return;
+            if path.len() < 3 || self.out_of_time() || misses >= 24 {
+                break;
             }
             let n = path.len();
             let i = (self.rng.next_f64() * (n - 2) as f64) as usize;
@@ -379,6 +381,9 @@ impl Search<'_> {
             let (a, b) = (path[i].q.clone(), path[j].q.clone());
             if self.edge_free(&a, &b, &modes) {
                 path.drain(i + 1..j);
+                misses = 0;
+            } else {
+                misses += 1;
             }
         }
         // Collinear-free clean-up: drop states whose edges can be merged.
