@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 const PAIRS: usize = 40;
 
-fn clutter(seed: u64, boxes: usize) -> Scene {
+fn clutter(seed: u64, boxes: usize) -> (Scene, String) {
     let mut text = String::from("name = \"clutter\"\ncapsule_radius = 0.03\n[[object]]\nname = \"floor\"\nbox = { lo = [-1, -1, -0.5], hi = [1, 1, -0.035] }\n");
     let mut rng = SplitMix64::new(seed);
     let mut u = |a: f64, b: f64| a + (b - a) * rng.next_f64();
@@ -37,7 +37,10 @@ fn clutter(seed: u64, boxes: usize) -> Scene {
         ));
         k += 1;
     }
-    pbt_scene::parse(&text, "clutter.toml").expect("clutter scene")
+    (
+        pbt_scene::parse(&text, "clutter.toml").expect("clutter scene"),
+        text,
+    )
 }
 
 /// A collision-free state in `modes`, drawn from `rng`.
@@ -100,7 +103,14 @@ fn main() {
         .iter()
         .map(|n| pbt_scene::reference(n).expect("scene"))
         .collect();
-    scenes.push(clutter(3, 12));
+    let (clutter_scene, clutter_text) = clutter(3, 12);
+    scenes.push(clutter_scene);
+    // Other planners read the clutter scene from a file next to the exported pairs.
+    let clutter_file = std::env::var_os("PBT_PLAN_PAIRS").map(|p| {
+        let f = std::path::PathBuf::from(p).with_extension("clutter.toml");
+        std::fs::write(&f, &clutter_text).expect("write the clutter scene");
+        f.to_string_lossy().into_owned()
+    });
     // (label, start modes, goal modes, switches at least)
     let kinds = [
         ("0 switches", "BB", "BB"),
@@ -117,6 +127,8 @@ fn main() {
         max_switches: Some(0),
         ..normal.clone()
     };
+    // Fixed-mode pairs for other planners on the same checker (tools/ompl-bench).
+    let mut exported = Vec::new();
     println!("two-unit arm, {PAIRS} pairs per row, release build; times per query");
     println!(
         "{:<8} {:<11} {:>9} {:>8} {:>10} {:>10} {:>9} {:>8}   mode-blind (0 switches allowed)",
@@ -142,6 +154,16 @@ fn main() {
                 let t = Instant::now();
                 let r = plan_path(&model, &start, goals, &normal);
                 let dt = t.elapsed().as_secs_f64() * 1e6;
+                if from == to {
+                    let file = match (&clutter_file, scene.name.as_str()) {
+                        (Some(f), "clutter") => f.clone(),
+                        _ => scene.name.clone(),
+                    };
+                    exported.push(serde_json::json!({
+                        "scene": scene.name, "scene_file": file, "modes": from, "start": start.q, "goal": goal.q,
+                        "ours_us": r.is_ok().then_some(dt),
+                    }));
+                }
                 if let Ok((path, _)) = r {
                     solved += 1;
                     times.push(dt);
@@ -182,5 +204,13 @@ fn main() {
                 percentile(&mut switches, 0.5),
             );
         }
+    }
+    if let Some(path) = std::env::var_os("PBT_PLAN_PAIRS") {
+        let text = serde_json::to_string(&exported).expect("pairs as JSON");
+        std::fs::write(&path, text).expect("write PBT_PLAN_PAIRS");
+        println!(
+            "fixed-mode pairs and our times written to {}",
+            path.to_string_lossy()
+        );
     }
 }
