@@ -6,6 +6,41 @@ use std::time::Duration;
 
 const ARM: &str = "configs/two_module_arm.toml";
 
+/// The largest goal error of a task's steps from the launch summary `[mrad]`.
+fn max_goal_error(out: &str) -> f64 {
+    out.split("max goal error ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no goal error in the summary: {out}"))
+}
+
+/// Launches the arm on `tests/e2e/tasks/<task>` recording to a fresh `.rrd`; the namespace,
+/// the recording's folder and file, the exit code and the output.
+fn recorded_task(
+    tag: &str,
+    task: &str,
+) -> (String, std::path::PathBuf, std::path::PathBuf, i32, String) {
+    let ns = namespace(tag);
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("run.rrd");
+    let task = root().join("tests/e2e/tasks").join(task);
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--record",
+            rrd.to_str().unwrap(),
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    );
+    let (code, out) = l.finish();
+    (ns, dir, rrd, code, out)
+}
+
 #[test]
 fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
     let ns = namespace("task");
@@ -25,12 +60,7 @@ fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("task: 4/4 steps"), "{out}");
     // Every step counted only once the measured state was within the goal tolerance (0.02 rad).
-    let goal_err: f64 = out
-        .split("max goal error ")
-        .nth(1)
-        .and_then(|t| t.split_whitespace().next())
-        .and_then(|t| t.parse().ok())
-        .unwrap_or_else(|| panic!("no goal error in the summary: {out}"));
+    let goal_err = max_goal_error(&out);
     assert!(goal_err <= 20.0, "goal error {goal_err} mrad: {out}");
     for step in ["unfold", "bend unit 1", "reach", "fold back"] {
         assert!(out.contains(step), "{out}");
@@ -63,35 +93,14 @@ fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
 /// table's obstacles (switching modes), the arm gets there and back as measured.
 #[test]
 fn a_task_among_a_scenes_obstacles_reaches_an_object_by_name() {
-    let ns = namespace("scene");
-    let dir = std::env::temp_dir().join(&ns);
-    std::fs::create_dir_all(&dir).unwrap();
-    let rrd = dir.join("scene.rrd");
-    let task = root().join("tests/e2e/tasks/table_block.toml");
-    let mut l = Launcher::start(
-        ARM,
-        &[
-            "--namespace",
-            &ns,
-            "--record",
-            rrd.to_str().unwrap(),
-            "--task",
-            task.to_str().unwrap(),
-        ],
-    );
-    let (code, out) = l.finish();
+    let (ns, dir, rrd, code, out) = recorded_task("scene", "table_block.toml");
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("task: 2/2 steps"), "{out}");
     assert!(
         out.contains("planning among the 5 obstacle(s) of scene `table`"),
         "{out}"
     );
-    let goal_err: f64 = out
-        .split("max goal error ")
-        .nth(1)
-        .and_then(|t| t.split_whitespace().next())
-        .and_then(|t| t.parse().ok())
-        .unwrap_or_else(|| panic!("no goal error in the summary: {out}"));
+    let goal_err = max_goal_error(&out);
     assert!(goal_err <= 20.0, "goal error {goal_err} mrad: {out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
     // The recording shows the obstacles and where the planned paths switch modes.
@@ -372,23 +381,7 @@ fn driver_plugin_is_hot_swapped_and_a_broken_one_refused_while_the_arm_runs() {
 
 #[test]
 fn launch_records_an_rrd_that_rerun_reads_back() {
-    let ns = namespace("rrd");
-    let dir = std::env::temp_dir().join(&ns);
-    std::fs::create_dir_all(&dir).unwrap();
-    let rrd = dir.join("run.rrd");
-    let task = root().join("tests/e2e/tasks/short.toml");
-    let mut l = Launcher::start(
-        ARM,
-        &[
-            "--namespace",
-            &ns,
-            "--record",
-            rrd.to_str().unwrap(),
-            "--task",
-            task.to_str().unwrap(),
-        ],
-    );
-    let (code, out) = l.finish();
+    let (_, dir, rrd, code, out) = recorded_task("rrd", "short.toml");
     assert_eq!(code, 0, "{out}");
     assert!(
         out.contains(&format!("recording: {}", rrd.display())),
