@@ -104,11 +104,13 @@ fn ik_clear_value(
         crate::workspace::resolve_scene(scene).with_context(|| format!("--scene {scene}"))?;
     let model = CollisionModel::new(spec, &scene, ModelOptions::for_scene(&scene))
         .with_context(|| format!("scene `{}`", scene.name))?;
+    // The scene's nominal poses (the cavity's UR5 poses) are the numeric solver's first starts.
     let options = ClearIkOptions {
         numeric: NumericIkOptions {
             seed,
             ..Default::default()
         },
+        initial_guesses: scene.nominals.iter().map(|n| n.q.clone()).collect(),
         ..Default::default()
     };
     let t = Vector3::new(target[0], target[1], target[2]);

@@ -113,7 +113,11 @@ fn plan_value(a: &PlanArgs) -> Result<std::result::Result<Value, String>> {
                 bail!("--target takes x,y,z (3 values), got {}", t.len());
             }
             let target = Vector3::new(t[0], t[1], t[2]);
-            match model.ik_clear(&target, None, &ClearIkOptions::default()) {
+            let ik = ClearIkOptions {
+                initial_guesses: scene.nominals.iter().map(|n| n.q.clone()).collect(),
+                ..ClearIkOptions::default()
+            };
+            match model.ik_clear(&target, None, &ik) {
                 Ok(sols) => sols
                     .into_iter()
                     .map(|s| State {

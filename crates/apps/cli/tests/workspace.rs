@@ -282,3 +282,50 @@ fn ik_with_a_scene_keeps_clear_or_names_the_obstacle() {
         .status
         .success());
 }
+
+#[test]
+fn ik_into_the_cavity_starts_from_the_scenes_nominal_poses() {
+    // Into the open box through its mouth: the UR5 must take a pose like `into_mouth`.
+    let out = pbt(&[
+        "ik",
+        "-c",
+        "configs/pbt_wrist_ur5.toml",
+        "--scene",
+        "cavity_open",
+        "--modes",
+        "B",
+        "--target",
+        "0.5,0,0.1",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s = &v["solutions"][0];
+    assert!(s["clearance"].as_f64().unwrap() > 0.0, "{s}");
+    let q: Vec<String> = s["q"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.to_string())
+        .collect();
+    let fk = pbt(&[
+        "fk",
+        "-c",
+        "configs/pbt_wrist_ur5.toml",
+        "--modes",
+        "B",
+        "--q",
+        &q.join(","),
+        "--json",
+    ]);
+    let ee: Value = serde_json::from_slice(&fk.stdout).unwrap();
+    for (k, want) in [0.5, 0.0, 0.1].iter().enumerate() {
+        assert!((ee["ee"][k].as_f64().unwrap() - want).abs() < 1e-5, "{ee}");
+    }
+    // The tool point is inside the cavity region.
+    assert!(ee["ee"][0].as_f64().unwrap() > 0.36);
+}

@@ -31,6 +31,9 @@ pub struct ClearIkOptions {
     pub starts: u64,
     /// Null-space steps raising the clearance after each numeric solution. By default 40.
     pub null_space_steps: usize,
+    /// Extra numeric starts tried first, each the first joints of a configuration (the rest
+    /// 0), e.g. a scene's nominal host poses. By default none.
+    pub initial_guesses: Vec<Vec<f64>>,
 }
 
 impl Default for ClearIkOptions {
@@ -44,6 +47,7 @@ impl Default for ClearIkOptions {
             numeric: NumericIkOptions::default(),
             starts: 6,
             null_space_steps: 40,
+            initial_guesses: Vec::new(),
         }
     }
 }
@@ -491,10 +495,19 @@ impl CollisionModel {
         let mut first_err = None;
         let (lo, hi) = arm.spec().joint_ranges(modes);
         let mut rng = SplitMix64::new(options.numeric.seed);
-        for s in 0..options.starts.max(1) {
-            // The first start is the solver's own (the middle of the ranges, or the caller's);
-            // the others begin at random configurations, so they can end on other branches.
-            let initial = if s == 0 {
+        let seeded = options.initial_guesses.len() as u64;
+        for s in 0..options.starts.max(1) + seeded {
+            // The caller's guesses first (e.g. a scene's nominal poses), then the solver's own
+            // start (the middle of the ranges), then random configurations, so they can end
+            // on other branches.
+            let initial = if s < seeded {
+                let mut q = options.initial_guesses[s as usize].clone();
+                q.resize(arm.dof(), 0.0);
+                for (j, v) in q.iter_mut().enumerate() {
+                    *v = v.clamp(lo[j], hi[j]);
+                }
+                Some(q)
+            } else if s == seeded {
                 options.numeric.initial.clone()
             } else {
                 Some(

@@ -144,7 +144,8 @@ fn run(args: Args) -> Result<()> {
                 scene.objects.len(),
                 scene.name
             );
-            Some(model)
+            let guesses: Vec<Vec<f64>> = scene.nominals.iter().map(|n| n.q.clone()).collect();
+            Some((model, guesses))
         }
         None => None,
     };
@@ -152,7 +153,9 @@ fn run(args: Args) -> Result<()> {
         time_budget: Duration::from_millis(args.plan_budget_ms),
         ..pbt_planning::PathOptions::default()
     };
-    let obstacles = scene.as_ref().map(|m| (m, &path_options));
+    let obstacles = scene
+        .as_ref()
+        .map(|(m, g)| (m, g.as_slice(), &path_options));
     let n_units = spec.n_units();
     let host = spec.host_dof();
     let states = module_state_subscribers(&node, &ns, n_units)?;
@@ -362,9 +365,10 @@ fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// A scene's collision model and how to search it.
+/// A scene's collision model, its nominal poses (the IK's first starts) and how to search it.
 type Obstacles<'a> = Option<(
     &'a pbt_collision::CollisionModel,
+    &'a [Vec<f64>],
     &'a pbt_planning::PathOptions,
 )>;
 
@@ -373,6 +377,7 @@ type Obstacles<'a> = Option<(
 fn plan_among(
     planner: &Planner,
     model: &pbt_collision::CollisionModel,
+    guesses: &[Vec<f64>],
     options: &pbt_planning::PathOptions,
     start: &State,
     goal: &Goal,
@@ -383,7 +388,10 @@ fn plan_among(
             modes: *modes,
         }],
         Goal::Position { target, modes } => {
-            let ik = pbt_collision::ClearIkOptions::default();
+            let ik = pbt_collision::ClearIkOptions {
+                initial_guesses: guesses.to_vec(),
+                ..Default::default()
+            };
             match model.ik_clear(target, modes.as_ref(), &ik) {
                 Ok(s) => s
                     .into_iter()
@@ -508,7 +516,9 @@ fn plan(
         }
     };
     let planned = match obstacles {
-        Some((model, options)) => plan_among(planner, model, options, &start, &goal),
+        Some((model, guesses, options)) => {
+            plan_among(planner, model, guesses, options, &start, &goal)
+        }
         None => planner.plan(&start, &goal).map_err(|e| match e {
             PlanError::Unreachable(_) => (ReplyStatus::Unreachable, e.to_string()),
             _ => (ReplyStatus::Infeasible, e.to_string()),
