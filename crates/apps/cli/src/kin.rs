@@ -100,8 +100,7 @@ fn ik_clear_value(
     target: &[f64],
     seed: u64,
 ) -> Result<std::result::Result<Value, String>> {
-    let scene =
-        crate::workspace::resolve_scene(scene).with_context(|| format!("--scene {scene}"))?;
+    let scene = pbt_scene::resolve(scene).with_context(|| format!("--scene {scene}"))?;
     let model = CollisionModel::new(spec, &scene, ModelOptions::for_scene(&scene))
         .with_context(|| format!("scene `{}`", scene.name))?;
     // The scene's nominal poses (the cavity's UR5 poses) are the numeric solver's first starts.

@@ -3,14 +3,13 @@
 
 use crate::args::ArmArgs;
 use crate::kin::load_arm;
-use crate::workspace::resolve_scene;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use nalgebra::Vector3;
-use pbt_collision::{ClearIkError, ClearIkOptions, CollisionModel, ModelOptions};
+use pbt_collision::{CollisionModel, ModelOptions};
 use pbt_kinematics::Arm;
 use pbt_model::{ArmSpec, ModeString};
-use pbt_planning::{plan_path, PathOptions, Planner, State};
+use pbt_planning::{Goal, PathOptions, Planner, State};
 use serde_json::{json, Value};
 use std::io::Write;
 use std::process::ExitCode;
@@ -85,7 +84,7 @@ fn parse_state(spec: &ArmSpec, text: &str, flag: &str) -> Result<State> {
 /// The plan as JSON, or the reason there is none (`Err` only for bad arguments).
 fn plan_value(a: &PlanArgs) -> Result<std::result::Result<Value, String>> {
     let spec = load_arm(&a.arm)?;
-    let scene = resolve_scene(&a.scene).with_context(|| format!("--scene {}", a.scene))?;
+    let scene = pbt_scene::resolve(&a.scene).with_context(|| format!("--scene {}", a.scene))?;
     // The scene's `capsule_radius` where it sets one (the reference scenes: 0.03; with the
     // large unit's own 0.04 its motor would sit 5 mm inside the table 35 mm below the base),
     // else each unit's own radius.
@@ -106,29 +105,21 @@ fn plan_value(a: &PlanArgs) -> Result<std::result::Result<Value, String>> {
         },
     };
     let started = Instant::now();
-    let goals: Vec<State> = match (&a.to, &a.target) {
-        (Some(t), _) => vec![parse_state(&spec, t, "--to")?],
+    let goal = match (&a.to, &a.target) {
+        (Some(t), _) => {
+            let s = parse_state(&spec, t, "--to")?;
+            Goal::Joint {
+                q: s.q,
+                modes: s.modes,
+            }
+        }
         (None, Some(t)) => {
             if t.len() != 3 {
                 bail!("--target takes x,y,z (3 values), got {}", t.len());
             }
-            let target = Vector3::new(t[0], t[1], t[2]);
-            let ik = ClearIkOptions {
-                initial_guesses: scene.nominals.iter().map(|n| n.q.clone()).collect(),
-                ..ClearIkOptions::default()
-            };
-            match model.ik_clear(&target, None, &ik) {
-                Ok(sols) => sols
-                    .into_iter()
-                    .map(|s| State {
-                        q: s.solution.q,
-                        modes: s.solution.modes,
-                    })
-                    .collect(),
-                Err(e @ ClearIkError::Blocked { .. }) => {
-                    return Ok(Err(format!("the goal is in collision: {e}")))
-                }
-                Err(e) => return Ok(Err(format!("goal unreachable in any mode: {e}"))),
+            Goal::Position {
+                target: Vector3::new(t[0], t[1], t[2]),
+                modes: None,
             }
         }
         (None, None) => bail!("give --to MODES:q… or --target x,y,z"),
@@ -139,18 +130,16 @@ fn plan_value(a: &PlanArgs) -> Result<std::result::Result<Value, String>> {
         time_budget: Duration::from_millis(a.budget_ms),
         ..PathOptions::default()
     };
-    let (path, stats) = match plan_path(&model, &start, &goals, &options) {
-        Ok(p) => p,
-        Err(e) => return Ok(Err(e.to_string())),
-    };
     // Timed within the velocity, acceleration and motor-torque limits (the dynamics library).
     let planner = Planner::new(Arm::new(&spec)).with_torque_limit(
         pbt_planning::MotorTorqueLimit::new(&spec).context("the arm's motor torque limits")?,
     );
-    let traj = match planner.time_path(&path) {
-        Ok(t) => t,
+    let guesses: Vec<Vec<f64>> = scene.nominals.iter().map(|n| n.q.clone()).collect();
+    let planned = match planner.plan_among(&model, &start, &goal, &guesses, &options) {
+        Ok(p) => p,
         Err(e) => return Ok(Err(e.to_string())),
     };
+    let (path, stats, traj) = (planned.path, planned.stats, planned.trajectory);
     let planning_time_us = started.elapsed().as_secs_f64() * 1e6;
     let waypoints: Vec<Value> = traj
         .waypoints(a.resolution)

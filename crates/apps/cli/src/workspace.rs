@@ -68,11 +68,6 @@ pub struct Run {
     pub stats: Stats,
 }
 
-/// A reference scene by name, else a scene file.
-pub fn resolve_scene(name: &str) -> Result<Scene> {
-    Ok(pbt_scene::resolve(name)?)
-}
-
 fn subjects(spec: &ArmSpec, modes: Option<&[String]>) -> Result<Vec<Subject>> {
     let Some(modes) = modes else {
         let mut all: Vec<Subject> = ModeString::enumerate(spec.n_units())
@@ -148,7 +143,7 @@ pub fn run_all(a: &WorkspaceArgs) -> Result<(ArmSpec, Vec<Run>)> {
     let scenes: Vec<Scene> = a
         .scene
         .iter()
-        .map(|s| resolve_scene(s).with_context(|| format!("--scene {s}")))
+        .map(|s| pbt_scene::resolve(s).with_context(|| format!("--scene {s}")))
         .collect::<Result<_>>()?;
     let mut plans = Vec::new();
     for scene in &scenes {

@@ -71,17 +71,10 @@ pub struct Task {
 /// Default height of the tool over an object target's top `[m]`.
 pub const ABOVE_OBJECT_M: f64 = 0.05;
 
-/// A task file's `scene` as the launch needs it: a reference name, or a file path made
-/// relative to the task file's directory.
+/// A task file's `scene` as the launch needs it: a file path made relative to the task file's
+/// directory.
 fn scene_from(raw: Option<String>, path: &Path) -> Option<String> {
-    raw.map(|s| {
-        if s.contains('/') || s.ends_with(".toml") {
-            let base = path.parent().unwrap_or(Path::new("."));
-            base.join(&s).to_string_lossy().into_owned()
-        } else {
-            s
-        }
-    })
+    raw.map(|s| pbt_model::scene_relative_to(&s, path.parent().unwrap_or(Path::new("."))))
 }
 
 impl Task {

@@ -271,21 +271,11 @@ impl<'m> Checker<'m> {
         q: &[f64],
         modes: &ModeString,
     ) -> Result<Option<Clearance>, KinematicsError> {
-        self.clearance_where(q, modes, |_| true)
-    }
-
-    /// [`Checker::clearance`] over the pieces `keep` accepts.
-    pub fn clearance_where(
-        &mut self,
-        q: &[f64],
-        modes: &ModeString,
-        keep: impl Fn(&Piece) -> bool,
-    ) -> Result<Option<Clearance>, KinematicsError> {
         self.capsules(q, modes)?;
         let m = self.model;
         let best: Cell<Option<Clearance>> = Cell::new(None);
         let bound = || best.get().map_or(f64::INFINITY, |b| b.distance);
-        for c in self.capsules.iter().filter(|c| keep(&c.piece)) {
+        for c in &self.capsules {
             let own = capsule_box(c, 0.0);
             m.bvh.walk(
                 |b| {
@@ -310,22 +300,22 @@ impl<'m> Checker<'m> {
         Ok(best)
     }
 
-    /// The signed gap of every capsule to its nearest obstacle (`+∞` when there is none), in
-    /// [`Checker::capsules`] order, into `out` (cleared first).
-    pub fn piece_clearances(
-        &mut self,
-        q: &[f64],
-        modes: &ModeString,
-        out: &mut Vec<f64>,
-    ) -> Result<(), KinematicsError> {
+    /// The first obstacle contact, else the first self-contact, from one forward pass: what a
+    /// planner's state check needs (`Survey::Clear(None)` when nothing touches).
+    pub fn touches(&mut self, q: &[f64], modes: &ModeString) -> Result<Survey, KinematicsError> {
         self.capsules(q, modes)?;
-        self.gaps_now(out);
-        Ok(())
+        if let Some(c) = self.contact_now(|_| true) {
+            return Ok(Survey::Contact(c));
+        }
+        Ok(self
+            .self_contact_now()
+            .map_or(Survey::Clear(None), Survey::SelfContact))
     }
 
     /// Everything collision-free IK asks of one configuration, from one forward pass: the
-    /// first obstacle contact; if none, the first self-contact; if none, every piece's gap
-    /// (into `gaps`, as [`Checker::piece_clearances`]) and the nearest obstacle.
+    /// first obstacle contact; if none, the first self-contact; if none, every piece's signed
+    /// gap to its nearest obstacle (into `gaps`, in [`Checker::capsules`] order, `+∞` without
+    /// obstacles) and the nearest pair.
     pub fn survey(
         &mut self,
         q: &[f64],

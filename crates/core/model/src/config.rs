@@ -271,15 +271,7 @@ impl Builder<'_> {
         let mut spec = ArmSpec::from_units(raw.name.as_deref().unwrap_or("arm"), Vec::new());
         let base = self.path.parent().unwrap_or(Path::new("."));
         spec.plugin_dirs = raw.plugin_dirs.iter().map(|d| base.join(d)).collect();
-        // A name without a path separator or `.toml` is a reference scene; a file is resolved
-        // against the config's directory.
-        spec.scene = raw.scene.map(|s| {
-            if s.contains('/') || s.ends_with(".toml") {
-                base.join(&s).to_string_lossy().into_owned()
-            } else {
-                s
-            }
-        });
+        spec.scene = raw.scene.map(|s| scene_relative_to(&s, base));
         for (name, mut m) in raw.motor_specs {
             m.name.clone_from(&name);
             for (field, v) in [
@@ -714,6 +706,22 @@ fn merge_motors(base: &UnitMotors, m: RawMotors) -> UnitMotors {
             .map_or_else(|| base.base.clone(), |r| one(&base.base, r)),
         linear: list(&base.linear, m.linear),
         bending: list(&base.bending, m.bending),
+    }
+}
+
+/// Whether a `scene` value names a file (a `/` or a `.toml` ending) rather than a reference
+/// scene: the one rule every config, task file and command line follows.
+pub fn names_scene_file(scene: &str) -> bool {
+    scene.contains('/') || scene.ends_with(".toml")
+}
+
+/// A `scene` value as written in a file in `base`: a reference name unchanged, a file path
+/// resolved against `base`.
+pub fn scene_relative_to(scene: &str, base: &Path) -> String {
+    if names_scene_file(scene) {
+        base.join(scene).to_string_lossy().into_owned()
+    } else {
+        scene.to_string()
     }
 }
 

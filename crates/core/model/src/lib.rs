@@ -21,7 +21,9 @@ mod size;
 mod spec;
 
 pub use clock::monotonic_ns;
-pub use config::{load, parse, parse_as, ConfigError, UnitLabel};
+pub use config::{
+    load, names_scene_file, parse, parse_as, scene_relative_to, ConfigError, UnitLabel,
+};
 pub use drive::{
     fault, wrap_angle, Transmission, CLUTCH_TOLERANCE_RAD, MAX_MOTORS, PAIR_TOLERANCE_RAD,
 };

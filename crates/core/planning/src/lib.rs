@@ -180,6 +180,18 @@ impl Trajectory {
     }
 }
 
+/// What [`Planner::plan_among`] found: the timed trajectory, the geometric path it follows and
+/// what the search did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedAmong {
+    /// The trajectory.
+    pub trajectory: Trajectory,
+    /// The collision-free path.
+    pub path: GeometricPath,
+    /// Sequences, samples, checks and time of the search.
+    pub stats: PathStats,
+}
+
 /// A waypoint of a densely sampled trajectory.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Waypoint {
@@ -284,6 +296,9 @@ pub enum PlanError {
         /// Time scale tried.
         scale: f64,
     },
+    /// No collision-free path among the obstacles (or its goal is in collision).
+    #[error(transparent)]
+    Path(#[from] PathError),
     /// A sampled state was refused by the validity check.
     #[error("invalid state at t = {at_s:.3} s: {reason}")]
     Invalid {
@@ -464,6 +479,53 @@ impl Planner {
         self.scale_for_torque(&mut traj)?;
         self.check_validity(&traj)?;
         Ok(traj)
+    }
+
+    /// Plans from `start` to `goal` among the obstacles of `model`: a joint goal directly, an
+    /// end-effector goal to any of its collision-free IK solutions (`ik_guesses` first, e.g. a
+    /// scene's nominal poses), then [`plan_path`] and [`Planner::time_path`]. The one place the
+    /// `pbt plan` command and the planner process plan among a scene.
+    pub fn plan_among(
+        &self,
+        model: &pbt_collision::CollisionModel,
+        start: &State,
+        goal: &Goal,
+        ik_guesses: &[Vec<f64>],
+        options: &PathOptions,
+    ) -> Result<PlannedAmong, PlanError> {
+        let goals = match goal {
+            Goal::Joint { q, modes } => vec![State {
+                q: q.clone(),
+                modes: *modes,
+            }],
+            Goal::Position { target, modes } => {
+                let ik = pbt_collision::ClearIkOptions {
+                    initial_guesses: ik_guesses.to_vec(),
+                    ..Default::default()
+                };
+                let sols = model
+                    .ik_clear(target, modes.as_ref(), &ik)
+                    .map_err(|e| match e {
+                        pbt_collision::ClearIkError::Blocked { .. } => PathError::GoalInCollision {
+                            what: e.to_string(),
+                        },
+                        _ => PathError::GoalUnreachable(e.to_string()),
+                    })?;
+                sols.into_iter()
+                    .map(|s| State {
+                        q: s.solution.q,
+                        modes: s.solution.modes,
+                    })
+                    .collect()
+            }
+        };
+        let (path, stats) = plan_path(model, start, &goals, options)?;
+        let trajectory = self.time_path(&path)?;
+        Ok(PlannedAmong {
+            trajectory,
+            path,
+            stats,
+        })
     }
 
     /// Times a collision-free path: a rest-to-rest quintic along each straight edge (the arm

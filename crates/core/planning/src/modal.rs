@@ -150,7 +150,8 @@ struct Search<'m> {
     options: PathOptions,
     stats: PathStats,
     started: Instant,
-    gaps: Vec<f64>,
+    /// The state buffer of edge checks (grows once).
+    edge_q: Vec<f64>,
 }
 
 impl Search<'_> {
@@ -158,10 +159,11 @@ impl Search<'_> {
         self.started.elapsed() > self.options.time_budget
     }
 
-    /// `None` when `q` is free in `modes`, else what it touches.
+    /// What `q` touches in `modes`, `None` when it is free (for the reasons of a refusal; the
+    /// search itself asks [`Search::free`]).
     fn blocked(&mut self, q: &[f64], modes: &ModeString) -> Option<String> {
         self.stats.checks += 1;
-        match self.checker.survey(q, modes, &mut self.gaps) {
+        match self.checker.touches(q, modes) {
             Ok(Survey::Clear(_)) => None,
             Ok(Survey::Contact(c)) => Some(format!(
                 "{} touches `{}`",
@@ -173,26 +175,43 @@ impl Search<'_> {
         }
     }
 
+    /// Whether `q` touches nothing in `modes` (one forward pass, no allocation).
     fn free(&mut self, q: &[f64], modes: &ModeString) -> bool {
-        self.blocked(q, modes).is_none()
+        self.stats.checks += 1;
+        matches!(self.checker.touches(q, modes), Ok(Survey::Clear(_)))
     }
 
     /// Every state on the straight edge `a → b` at the resolution, `b` included (`a` is
     /// known free), and where a bending unit's θ crosses 0 (its clutch point).
     fn edge_free(&mut self, a: &[f64], b: &[f64], modes: &ModeString) -> bool {
         let n = (linf(a, b) / self.options.resolution).ceil().max(1.0) as usize;
-        let mut q = a.to_vec();
-        // Coarse to fine (van der Corput order): a blocked edge is usually found early.
-        let mut order: Vec<usize> = (1..=n).collect();
-        order.sort_by_key(|&k| (k.reverse_bits(), k));
-        for k in std::iter::once(n).chain(order.into_iter().filter(|&k| k != n)) {
+        let mut q = std::mem::take(&mut self.edge_q);
+        q.clear();
+        q.extend_from_slice(a);
+        let free = self.edge_states_free(a, b, n, modes, &mut q);
+        self.edge_q = q;
+        free
+    }
+
+    /// [`Search::edge_free`] with the state buffer `q`, the states in [`coarse_to_fine`] order
+    /// (a blocked edge is usually found early).
+    fn edge_states_free(
+        &mut self,
+        a: &[f64],
+        b: &[f64],
+        n: usize,
+        modes: &ModeString,
+        q: &mut [f64],
+    ) -> bool {
+        let all_free = coarse_to_fine(n, |k| {
             let s = k as f64 / n as f64;
             for j in 0..q.len() {
                 q[j] = a[j] + (b[j] - a[j]) * s;
             }
-            if !self.free(&q, modes) {
-                return false;
-            }
+            self.free(q, modes)
+        });
+        if !all_free {
+            return false;
         }
         let spec = self.model.arm().spec();
         for i in 0..spec.n_units() {
@@ -203,7 +222,7 @@ impl Search<'_> {
                     q[j] = a[j] + (b[j] - a[j]) * s;
                 }
                 q[t] = 0.0;
-                if !self.free(&q, modes) {
+                if !self.free(q, modes) {
                     return false;
                 }
             }
@@ -400,6 +419,30 @@ impl Search<'_> {
     }
 }
 
+/// Calls `f` with every k in 1..=n once, `n` first, then the odd multiples of the largest power
+/// of two below n, then of its half, … (coarse to fine, no allocation); stops at the first
+/// `false`, which it returns.
+fn coarse_to_fine(n: usize, mut f: impl FnMut(usize) -> bool) -> bool {
+    if n == 0 {
+        return true;
+    }
+    if !f(n) {
+        return false;
+    }
+    let mut stride = 1usize << (usize::BITS - 1 - n.leading_zeros());
+    while stride >= 1 {
+        let mut k = stride;
+        while k < n {
+            if (k / stride) % 2 == 1 && !f(k) {
+                return false;
+            }
+            k += stride;
+        }
+        stride /= 2;
+    }
+    true
+}
+
 /// RRT nodes, flat.
 struct Tree {
     dim: usize,
@@ -518,7 +561,7 @@ pub fn plan_path(
         options: options.clone(),
         stats: PathStats::default(),
         started: Instant::now(),
-        gaps: Vec::new(),
+        edge_q: Vec::new(),
     };
     if let Some(what) = search.blocked(&start.q, &start.modes) {
         return Err(PathError::StartInCollision { what });
@@ -586,6 +629,26 @@ pub fn plan_path(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn coarse_to_fine_visits_every_step_once_end_first() {
+        for n in 1..200 {
+            let mut seen = Vec::new();
+            assert!(coarse_to_fine(n, |k| {
+                seen.push(k);
+                true
+            }));
+            assert_eq!(seen[0], n);
+            seen.sort_unstable();
+            assert_eq!(seen, (1..=n).collect::<Vec<_>>(), "n = {n}");
+        }
+        let mut calls = 0;
+        assert!(!coarse_to_fine(9, |k| {
+            calls += 1;
+            k != 4
+        }));
+        assert_eq!(calls, 3, "9, then 8, then 4: stops there");
+    }
 
     #[test]
     fn sequences_come_fewest_switches_first() {

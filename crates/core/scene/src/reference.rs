@@ -44,7 +44,7 @@ pub fn reference(name: &str) -> Result<Scene, ConfigError> {
 /// The scene an arm config or a command line names: a reference scene by name (no `/`, no
 /// `.toml`), else a scene file.
 pub fn resolve(name: &str) -> Result<Scene, ConfigError> {
-    if name.contains('/') || name.ends_with(".toml") || std::path::Path::new(name).is_file() {
+    if pbt_model::names_scene_file(name) || std::path::Path::new(name).is_file() {
         crate::load(name)
     } else {
         reference(name)

@@ -372,8 +372,8 @@ type Obstacles<'a> = Option<(
     &'a pbt_planning::PathOptions,
 )>;
 
-/// Among obstacles: a collision-free path to the goal (an end-effector goal: to any of the
-/// collision-free IK solutions), timed by the planner.
+/// Among obstacles: [`Planner::plan_among`], from the measured start clamped into the limits
+/// (a measured θ may sit a hair beyond one, −1e-5 folded out).
 fn plan_among(
     planner: &Planner,
     model: &pbt_collision::CollisionModel,
@@ -382,32 +382,6 @@ fn plan_among(
     start: &State,
     goal: &Goal,
 ) -> Result<pbt_planning::Trajectory, (ReplyStatus, String)> {
-    let goals = match goal {
-        Goal::Joint { q, modes } => vec![State {
-            q: q.clone(),
-            modes: *modes,
-        }],
-        Goal::Position { target, modes } => {
-            let ik = pbt_collision::ClearIkOptions {
-                initial_guesses: guesses.to_vec(),
-                ..Default::default()
-            };
-            match model.ik_clear(target, modes.as_ref(), &ik) {
-                Ok(s) => s
-                    .into_iter()
-                    .map(|s| State {
-                        q: s.solution.q,
-                        modes: s.solution.modes,
-                    })
-                    .collect(),
-                Err(e @ pbt_collision::ClearIkError::Blocked { .. }) => {
-                    return Err((ReplyStatus::Infeasible, format!("goal in collision: {e}")))
-                }
-                Err(e) => return Err((ReplyStatus::Unreachable, format!("unreachable: {e}"))),
-            }
-        }
-    };
-    // A measured start may sit a hair beyond a limit (θ = −1e-5 folded out): clamp it in.
     let (lo, hi) = planner.arm().spec().joint_ranges(&start.modes);
     let start = State {
         q: start
@@ -418,17 +392,19 @@ fn plan_among(
             .collect(),
         modes: start.modes,
     };
-    let (path, _) = pbt_planning::plan_path(model, &start, &goals, options).map_err(|e| {
-        let status = match e {
-            pbt_planning::PathError::GoalUnreachable(_) => ReplyStatus::Unreachable,
-            pbt_planning::PathError::Input { .. } => ReplyStatus::BadRequest,
-            _ => ReplyStatus::Infeasible,
-        };
-        (status, e.to_string())
-    })?;
-    planner
-        .time_path(&path)
-        .map_err(|e| (ReplyStatus::Infeasible, e.to_string()))
+    match planner.plan_among(model, &start, goal, guesses, options) {
+        Ok(p) => Ok(p.trajectory),
+        Err(e) => {
+            let status = match &e {
+                PlanError::Path(pbt_planning::PathError::GoalUnreachable(_)) => {
+                    ReplyStatus::Unreachable
+                }
+                PlanError::Path(pbt_planning::PathError::Input { .. }) => ReplyStatus::BadRequest,
+                _ => ReplyStatus::Infeasible,
+            };
+            Err((status, e.to_string()))
+        }
+    }
 }
 
 fn plan(
