@@ -51,6 +51,8 @@ pub enum Command {
     Workspace(crate::workspace::WorkspaceArgs),
     /// A collision-free path among a scene's obstacles, switching modes where that helps.
     Plan(crate::plan::PlanArgs),
+    /// Integrate the coupled forward dynamics alone (no processes) and print every step.
+    Simulate(crate::simulate::SimulateArgs),
 }
 
 #[derive(Debug, Args, Clone)]

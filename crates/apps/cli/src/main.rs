@@ -7,6 +7,7 @@ mod kin;
 mod launch;
 mod plan;
 mod plot;
+mod simulate;
 mod torque;
 mod workspace;
 
@@ -54,5 +55,6 @@ fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
         C::Nodes(a) => ipc::nodes(&a),
         C::Workspace(a) => workspace::workspace(&a),
         C::Plan(a) => plan::plan(&a),
+        C::Simulate(a) => simulate::simulate(&a),
     }
 }

@@ -1,4 +1,5 @@
-//! The sim plugin's own config table (`driver = { plugin = "sim", config = { … } }`).
+//! A simulated module's settings: the sim plugin's own config table
+//! (`driver = { plugin = "sim", config = { … } }`), read by the plugin and by the world process.
 
 use serde::Deserialize;
 
@@ -46,10 +47,25 @@ impl Default for MotorSettings {
     }
 }
 
+/// Where a sim module's physics runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WorldLink {
+    /// In the arm's world process when one runs in the namespace, else alone.
+    #[default]
+    Auto,
+    /// Alone: the module on a fixed base with its load as a point mass.
+    Off,
+    /// In the world process; configure fails without one.
+    Required,
+}
+
 /// The whole table.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Settings {
+    /// Where the physics runs. By default, in the world when there is one.
+    pub world: WorldLink,
     /// Seed of the noise generator. By default, 0.
     pub seed: u64,
     /// Physics substeps per cycle. By default, 4 (4 kHz at a 1 kHz loop).
@@ -70,6 +86,7 @@ pub struct Settings {
 impl Default for Settings {
     fn default() -> Self {
         Self {
+            world: WorldLink::Auto,
             seed: 0,
             substeps: 4,
             noise: Noise::default(),

@@ -1,14 +1,64 @@
-//! One simulated motor: its internal position/velocity/torque loops, current limit, encoder,
-//! a thermal model and optional noise.
+//! One simulated motor at its output shaft: its internal position/velocity/torque loops, current
+//! limit, encoder, a thermal model and optional noise.
 
-use pbt_plugin_sdk::{motor_mode, MotorCommand, MotorDescription, MotorFeedback};
+use pbt_model::sampling::SplitMix64;
+use pbt_model::{fault, MotorSpec};
 
 use crate::settings::{MotorSettings, Noise};
-use crate::SplitMix64;
 
 /// Over-temperature threshold `[°C]`.
 pub const MAX_TEMPERATURE_C: f64 = 80.0;
 const AMBIENT_C: f64 = 25.0;
+
+/// What a motor's internal loop follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MotorMode {
+    /// Unpowered: no torque.
+    #[default]
+    Off,
+    /// Track the position with the velocity and torque as feed-forward.
+    Position,
+    /// Track the velocity with the torque as feed-forward.
+    Velocity,
+    /// Apply the torque.
+    Torque,
+}
+
+/// One motor's setpoint (output shaft; the same fields as a driver's motor command).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Setpoint {
+    /// The loop.
+    pub mode: MotorMode,
+    /// Position `[rad]`.
+    pub position_rad: f64,
+    /// Velocity setpoint or feed-forward `[rad/s]`.
+    pub velocity_rad_s: f64,
+    /// Torque setpoint or feed-forward `[N·m]`.
+    pub torque_nm: f64,
+    /// Speed limit while moving to a position `[rad/s]`; 0 = none.
+    pub max_velocity_rad_s: f64,
+    /// Torque limit `[N·m]`; 0 = the motor's own.
+    pub max_torque_nm: f64,
+}
+
+/// What a motor reports: quantized by its encoder, with noise.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Reading {
+    /// Output angle `[rad]`.
+    pub position_rad: f64,
+    /// Output velocity `[rad/s]`.
+    pub velocity_rad_s: f64,
+    /// Output torque `[N·m]`.
+    pub torque_nm: f64,
+    /// Phase current `[A]`.
+    pub current_a: f64,
+    /// Temperature `[°C]`.
+    pub temperature_c: f64,
+    /// [`fault`] bits (over-temperature).
+    pub fault_flags: u32,
+    /// Powered and following its setpoint.
+    pub enabled: bool,
+}
 
 /// A motor at its output shaft.
 #[derive(Debug, Clone)]
@@ -38,7 +88,7 @@ pub struct MotorSim {
     /// Temperature `[°C]`.
     pub temperature: f64,
     /// The setpoint it follows.
-    pub command: MotorCommand,
+    pub command: Setpoint,
     /// True when the current limit cut the torque in the last substep.
     pub saturated: bool,
     heat_per_a2: f64,
@@ -46,15 +96,15 @@ pub struct MotorSim {
 }
 
 impl MotorSim {
-    /// A motor from its description and the plugin's settings.
-    pub fn new(d: &MotorDescription, s: &MotorSettings) -> Self {
-        let kt = if d.torque_constant_nm_per_a > 0.0 {
-            d.torque_constant_nm_per_a
+    /// A motor from its ratings and the simulator's settings.
+    pub fn new(spec: &MotorSpec, s: &MotorSettings) -> Self {
+        let kt = if spec.torque_constant_nm_per_a > 0.0 {
+            spec.torque_constant_nm_per_a
         } else {
             1.0
         };
-        let peak = if d.peak_torque_nm > 0.0 {
-            d.peak_torque_nm
+        let peak = if spec.peak_torque_nm > 0.0 {
+            spec.peak_torque_nm
         } else {
             10.0
         };
@@ -62,9 +112,9 @@ impl MotorSim {
         let kd = s
             .kd_nm_s_per_rad
             .unwrap_or(2.0 * (kp * s.rotor_inertia_kgm2).sqrt());
-        let counts = (1u64 << s.encoder_bits.min(40)) as f64 * d.gear_ratio.max(1.0);
+        let counts = (1u64 << s.encoder_bits.min(40)) as f64 * spec.gear_ratio.max(1.0);
         // Rated current heats the winding to about 60 °C at equilibrium.
-        let rated_a = (d.rated_torque_nm / kt).max(0.1);
+        let rated_a = (spec.rated_torque_nm / kt).max(0.1);
         Self {
             kt,
             max_current_a: peak / kt,
@@ -78,29 +128,31 @@ impl MotorSim {
             velocity: 0.0,
             torque: 0.0,
             temperature: AMBIENT_C,
-            command: MotorCommand::default(),
+            command: Setpoint::default(),
             saturated: false,
             heat_per_a2: (60.0 - AMBIENT_C) / (rated_a * rated_a) / s.thermal_time_constant_s,
             cooling_s: s.thermal_time_constant_s,
         }
     }
 
+    /// Holds the present position (position mode, no feed-forward).
+    pub fn hold_here(&mut self) {
+        self.command = Setpoint {
+            mode: MotorMode::Position,
+            position_rad: self.position,
+            ..Setpoint::default()
+        };
+    }
+
     /// The torque the internal loops ask for now, limited by the current limit (and the
-    /// command's own torque limit).
+    /// setpoint's own torque limit).
     pub fn loop_torque(&mut self) -> f64 {
         let c = &self.command;
-        let ff = if c.torque_nm.is_finite() {
-            c.torque_nm
-        } else {
-            0.0
-        };
-        let v_sp = if c.velocity_rad_s.is_finite() {
-            c.velocity_rad_s
-        } else {
-            0.0
-        };
+        let finite_or_zero = |x: f64| if x.is_finite() { x } else { 0.0 };
+        let ff = finite_or_zero(c.torque_nm);
+        let v_sp = finite_or_zero(c.velocity_rad_s);
         let raw = match c.mode {
-            motor_mode::POSITION if c.position_rad.is_finite() => {
+            MotorMode::Position if c.position_rad.is_finite() => {
                 let mut v_ref = v_sp;
                 let mut err = c.position_rad - self.position;
                 if c.max_velocity_rad_s > 0.0 {
@@ -111,8 +163,8 @@ impl MotorSim {
                 }
                 self.kp * err + self.kd * (v_ref - self.velocity) + ff
             }
-            motor_mode::VELOCITY => self.kv * (v_sp - self.velocity) + ff,
-            motor_mode::TORQUE => ff,
+            MotorMode::Velocity => self.kv * (v_sp - self.velocity) + ff,
+            MotorMode::Torque => ff,
             _ => 0.0,
         };
         let mut limit = self.max_current_a * self.kt;
@@ -132,21 +184,29 @@ impl MotorSim {
             h * (self.heat_per_a2 * i * i - (self.temperature - AMBIENT_C) / self.cooling_s);
     }
 
+    /// Advances a rotor that no joint holds (a drive the clutch has decoupled) by `h` `[s]`
+    /// under the torque of the last [`MotorSim::loop_torque`].
+    pub fn spin_free(&mut self, h: f64) {
+        let a = (self.torque - self.friction * self.velocity) / self.inertia.max(1e-6);
+        self.velocity += h * a;
+        self.position += h * self.velocity;
+    }
+
     /// What the motor reports: quantized by the encoder, with noise.
-    pub fn feedback(&self, noise: &Noise, rng: &mut SplitMix64) -> MotorFeedback {
+    pub fn reading(&self, noise: &Noise, rng: &mut SplitMix64) -> Reading {
         let q = (self.position / self.resolution_rad).round() * self.resolution_rad;
         let mut fault_flags = 0;
         if self.temperature > MAX_TEMPERATURE_C {
-            fault_flags |= pbt_plugin_sdk::fault::OVER_TEMPERATURE;
+            fault_flags |= fault::OVER_TEMPERATURE;
         }
-        MotorFeedback {
+        Reading {
             position_rad: q + noise.position_rad * rng.gaussian(),
             velocity_rad_s: self.velocity + noise.velocity_rad_s * rng.gaussian(),
             torque_nm: self.torque,
-            current_a: (self.torque / self.kt + noise.current_a * rng.gaussian()) as f32,
-            temperature_c: self.temperature as f32,
+            current_a: self.torque / self.kt + noise.current_a * rng.gaussian(),
+            temperature_c: self.temperature,
             fault_flags,
-            enabled: u32::from(self.command.mode != motor_mode::OFF),
+            enabled: self.command.mode != MotorMode::Off,
         }
     }
 }

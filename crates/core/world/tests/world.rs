@@ -1,0 +1,282 @@
+//! The world against the rigid-body model it is built on, and its own rules: a static hold
+//! carries exactly g(q), modules are coupled, the clutch locks θ while it switches, contacts
+//! stop the arm.
+
+use pbt_dynamics::Dynamics;
+use pbt_model::{ArmSpec, Mode};
+use pbt_world::{
+    ClutchRequest, ClutchState, MotorMode, Setpoint, Settings, Touched, World, WorldOptions,
+};
+
+fn two_units(modes: &str, q0: [f64; 4]) -> ArmSpec {
+    let mut spec = ArmSpec::demo_two_units();
+    spec.modes = modes.parse().unwrap();
+    spec.q0 = q0.to_vec();
+    spec
+}
+
+fn world(spec: &ArmSpec) -> World {
+    World::new(spec, &[Settings::default()], WorldOptions::default()).unwrap()
+}
+
+/// Joint torques (φ, θ) module k's motors apply, from their readings: the base motor, and the
+/// drive the clutch couples through its ratio (`k α/θ` each).
+fn joint_torques(w: &mut World, k: usize) -> [f64; 2] {
+    let mut r = pbt_world::ModuleReading::default();
+    w.read_module(k, &mut r).unwrap();
+    let unit = &w.spec().units[k - 1];
+    let m = w.module(k).unwrap();
+    let mode = m.mode();
+    let ratio = unit.transmission().theta_ratio(mode);
+    let drive = if mode == Mode::Bending {
+        &m.bending
+    } else {
+        &m.linear
+    };
+    let theta: f64 = drive.iter().map(|&i| ratio * r.motors[i].torque_nm).sum();
+    [r.motors[m.base].torque_nm, theta]
+}
+
+#[test]
+fn a_static_hold_carries_exactly_the_gravity_torques() {
+    for (modes, q0) in [
+        ("PB", [0.3, 1.0, -0.4, 0.6]),
+        ("BP", [0.0, 0.5, 1.0, 2.0]),
+        ("BB", [0.2, -0.7, 0.5, 1.1]),
+    ] {
+        let spec = two_units(modes, q0);
+        let mut w = world(&spec);
+        for _ in 0..8000 {
+            w.step(1e-3).unwrap();
+        }
+        assert!(
+            w.qd().iter().all(|v| v.abs() < 1e-7),
+            "{modes}: at rest, q̇ = {:?}",
+            w.qd()
+        );
+        let g = Dynamics::new(&spec, &spec.modes)
+            .unwrap()
+            .gravity_torques(w.q())
+            .unwrap();
+        let q = w.q().to_vec();
+        for k in 1..=2 {
+            let tau = joint_torques(&mut w, k);
+            for (j, t) in tau.iter().enumerate() {
+                let want = g[2 * (k - 1) + j];
+                assert!(
+                    (t - want).abs() < 1e-6,
+                    "{modes} module {k} joint {j}: motors {t} N·m, g(q) {want} N·m at q = {q:?}"
+                );
+            }
+        }
+        // The motors sag by τ/kp from where they were told to hold, no more.
+        let kp = w.module(1).unwrap().motors[0].kp;
+        for (a, b) in q.iter().zip(q0) {
+            assert!(
+                (a - b).abs() < 40.0 / kp * 3.0,
+                "{modes}: {q:?} far from {q0:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn turning_the_upper_module_pushes_back_on_the_lower_one() {
+    // Unit 1 straight (P at full stretch): both base axes vertical, so φ₂'s acceleration reacts
+    // on φ₁ through M[φ₁, φ₂] = the upper unit's inertia about the common axis.
+    let spec = two_units("PP", [0.0, 0.0, 0.0, 1.0]);
+    let mut w = world(&spec);
+    for _ in 0..200 {
+        w.step(1e-3).unwrap();
+    }
+    let standing = joint_torques(&mut w, 1)[0].abs();
+    let m2 = w.module(2).unwrap().motors.len();
+    let mut set: Vec<Setpoint> = w
+        .module(2)
+        .unwrap()
+        .motors
+        .iter()
+        .map(|m| m.command)
+        .collect();
+    set[0].position_rad = 1.0;
+    w.command_module(2, &set[..m2], ClutchRequest::Keep)
+        .unwrap();
+    let (mut peak, mut sway): (f64, f64) = (0.0, 0.0);
+    for _ in 0..300 {
+        w.step(1e-3).unwrap();
+        peak = peak.max(joint_torques(&mut w, 1)[0].abs());
+        sway = sway.max(w.q()[0].abs());
+    }
+    assert!(standing < 1e-6, "φ₁ carries nothing at rest: {standing}");
+    assert!(peak > 0.1, "φ₂'s turn reached φ₁: peak {peak} N·m");
+    assert!(sway > 1e-5, "φ₁ gave way a little: {sway}");
+    assert!((w.q()[2] - 1.0).abs() < 0.02, "φ₂ got there: {}", w.q()[2]);
+}
+
+#[test]
+fn the_clutch_locks_theta_while_it_switches_then_the_unit_bends() {
+    let spec = two_units("PP", [0.0, 0.3, 0.0, 1.0]);
+    let mut w = world(&spec);
+    let hold: Vec<Setpoint> = w
+        .module(1)
+        .unwrap()
+        .motors
+        .iter()
+        .map(|m| m.command)
+        .collect();
+    // Engaging away from θ = 0 is refused with the reason.
+    w.command_module(1, &hold, ClutchRequest::Engage).unwrap();
+    let m = w.module(1).unwrap();
+    assert_eq!(m.clutch, ClutchState::Released);
+    assert!(m.fault_text.contains("cannot engage"), "{}", m.fault_text);
+    // Stretch to θ = 0 (linear drive: α = r_lin θ/2), wait to rest, engage.
+    let mut stretch = hold.clone();
+    for &i in &w.module(1).unwrap().linear.clone() {
+        stretch[i].position_rad = 0.0;
+    }
+    w.command_module(1, &stretch, ClutchRequest::Keep).unwrap();
+    for _ in 0..1500 {
+        w.step(1e-3).unwrap();
+    }
+    assert!(w.q()[1].abs() < 1e-3, "stretched: θ = {}", w.q()[1]);
+    w.command_module(1, &stretch, ClutchRequest::Engage)
+        .unwrap();
+    assert!(matches!(
+        w.module(1).unwrap().clutch,
+        ClutchState::Moving { engage: true, .. }
+    ));
+    assert_eq!(
+        w.modes().to_string(),
+        "PP",
+        "still prismatic while switching"
+    );
+    // Ask θ to bend while switching: it stays locked at 0.
+    let mut bend = stretch.clone();
+    let r_rev = spec.units[0].r_rev;
+    for &i in &w.module(1).unwrap().bending.clone() {
+        bend[i].position_rad = r_rev * 0.5;
+    }
+    w.command_module(1, &bend, ClutchRequest::Keep).unwrap();
+    for _ in 0..40 {
+        w.step(1e-3).unwrap();
+        assert_eq!(w.q()[1], 0.0, "θ locked while the clutch moves");
+    }
+    for _ in 0..2000 {
+        w.step(1e-3).unwrap();
+    }
+    assert_eq!(w.module(1).unwrap().clutch, ClutchState::Engaged);
+    assert_eq!(w.modes().to_string(), "BP");
+    assert!(
+        (w.q()[1] - 0.5).abs() < 0.02,
+        "bent to 0.5 rad: θ = {}",
+        w.q()[1]
+    );
+}
+
+#[test]
+fn unpowered_the_passive_arm_keeps_its_energy_when_nothing_dissipates() {
+    // No friction, motors off: rotor inertias are kinetic energy the rigid-body model does not
+    // count, so zero them too; what is left is the coupled rigid-body system.
+    let spec = two_units("BB", [0.0, 0.05, 0.0, 0.05]);
+    let mut s = Settings::default();
+    s.motor.friction_nm_s_per_rad = 0.0;
+    s.motor.rotor_inertia_kgm2 = 0.0;
+    s.joint_friction_nm_s_per_rad = 0.0;
+    let mut w = World::new(
+        &spec,
+        &[s],
+        WorldOptions {
+            substeps_per_ms: 20,
+            ..WorldOptions::default()
+        },
+    )
+    .unwrap();
+    let off = [Setpoint {
+        mode: MotorMode::Off,
+        ..Setpoint::default()
+    }; 5];
+    w.command_module(1, &off, ClutchRequest::Keep).unwrap();
+    w.command_module(2, &off[..3], ClutchRequest::Keep).unwrap();
+    w.set_module_state(1, [0.0, 0.05], [3.0, 0.0]).unwrap();
+    let d = Dynamics::new(&spec, &spec.modes).unwrap();
+    let e0 = d.energy(w.q(), w.qd()).unwrap().total();
+    // Falling over from near upright while turning, within the joint limits.
+    for _ in 0..300 {
+        w.step(1e-3).unwrap();
+    }
+    assert!(
+        w.q()[1].abs() < 1.9 && w.q()[3].abs() < 1.9,
+        "within limits: {:?}",
+        w.q()
+    );
+    let e1 = d.energy(w.q(), w.qd()).unwrap().total();
+    assert!(
+        w.qd().iter().any(|v| v.abs() > 0.5),
+        "it swings: {:?}",
+        w.qd()
+    );
+    // Semi-implicit Euler at 20 kHz: bounded, first-order error.
+    assert!(((e1 - e0) / e0).abs() < 5e-3, "energy {e0} → {e1}");
+}
+
+#[test]
+fn bending_into_the_wall_is_a_contact_and_stops_the_arm() {
+    // The table scene without its shelf, which the upright arm touches.
+    let mut scene = pbt_scene::reference("table").unwrap();
+    scene.objects.retain(|o| o.name != "shelf");
+    let wall = scene
+        .objects
+        .iter()
+        .position(|o| o.name == "front wall")
+        .unwrap();
+    for (phi, hits) in [(0.0, true), (std::f64::consts::PI, false)] {
+        let spec = two_units("BB", [phi, 0.0, 0.0, 0.0]);
+        let mut w = world(&spec).with_scene(&scene).unwrap();
+        let mut set: Vec<Setpoint> = w
+            .module(1)
+            .unwrap()
+            .motors
+            .iter()
+            .map(|m| m.command)
+            .collect();
+        let r_rev = spec.units[0].r_rev;
+        for &i in &w.module(1).unwrap().bending.clone() {
+            set[i].position_rad = r_rev * 1.5;
+            set[i].max_velocity_rad_s = r_rev * 1.0;
+        }
+        w.command_module(1, &set, ClutchRequest::Keep).unwrap();
+        w.step(1e-3).unwrap();
+        assert!(
+            w.contacts().is_empty(),
+            "upright, the arm is clear: {:?}",
+            w.contacts()
+        );
+        let mut first = None;
+        for _ in 0..3000 {
+            w.step(1e-3).unwrap();
+            if first.is_none() && !w.contacts().is_empty() {
+                first = Some((w.contacts()[0], w.q().to_vec()));
+            }
+        }
+        match (hits, first) {
+            (true, Some((c, q_hit))) => {
+                assert_eq!(c.other, Touched::Object(wall), "{c:?}");
+                assert!(c.depth >= 0.0 && c.depth < 0.01, "caught early: {c:?}");
+                assert!(w.stopped());
+                assert!(
+                    q_hit[1] > 0.5 && q_hit[1] < 1.5,
+                    "stopped on the way: θ₁ = {}",
+                    q_hit[1]
+                );
+                assert!(
+                    (w.q()[1] - q_hit[1]).abs() < 0.02,
+                    "held there: {} vs {}",
+                    w.q()[1],
+                    q_hit[1]
+                );
+            }
+            (false, None) => assert!((w.q()[1] - 1.5).abs() < 0.02, "bent freely: {}", w.q()[1]),
+            (hits, first) => panic!("φ₁ = {phi}: expected contact {hits}, got {first:?}"),
+        }
+    }
+}
