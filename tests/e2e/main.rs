@@ -193,7 +193,7 @@ fn killed_driver_is_restarted_and_the_arm_state_is_continuous() {
             "12",
         ],
     );
-    l.wait_for("all 5 processes ready");
+    l.wait_for("all 6 processes ready");
     let (d1, d2) = (l.ready_pid("driver-1"), l.ready_pid("driver-2"));
     l.wait_for("task   2/2 hold");
     let before = module_theta(&ns, 2);
@@ -248,7 +248,7 @@ fn killing_the_launcher_leaves_no_orphan() {
             "60",
         ],
     );
-    l.wait_for("all 5 processes ready");
+    l.wait_for("all 6 processes ready");
     let pids: Vec<u32> = l
         .seen
         .iter()
@@ -328,7 +328,7 @@ fn driver_plugin_is_hot_swapped_and_a_broken_one_refused_while_the_arm_runs() {
             "8",
         ],
     );
-    l.wait_for("all 5 processes ready");
+    l.wait_for("all 6 processes ready");
     let bin = pbt_test_support::bin_dir();
     let swap = |lib: &str| {
         std::process::Command::new(bin.join("pbt"))
@@ -419,7 +419,7 @@ fn pbt_estop_latches_and_clears_every_module() {
             "60",
         ],
     );
-    l.wait_for("all 5 processes ready");
+    l.wait_for("all 6 processes ready");
     let pbt = |args: &[&str]| {
         std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
             .args(args)
@@ -519,7 +519,7 @@ fn a_hung_process_gets_sigterm_first_then_sigkill_and_is_restarted() {
             "60",
         ],
     );
-    l.wait_for("all 5 processes ready");
+    l.wait_for("all 6 processes ready");
     // A stopped driver host is alive but silent. Let it go on after the SIGTERM: it handles it
     // and stops in order (exit code 0), which still counts as a failure and is restarted.
     let d1 = l.ready_pid("driver-1");
@@ -580,7 +580,7 @@ fn restarts_back_off_and_the_launch_gives_up_after_max_restarts() {
             "120",
         ],
     );
-    l.wait_for("all 5 processes ready");
+    l.wait_for("all 6 processes ready");
     let mut waits = Vec::new();
     for n in 0..3 {
         let pid = l.ready_pid("kinematics");
@@ -605,5 +605,101 @@ fn restarts_back_off_and_the_launch_gives_up_after_max_restarts() {
         "{out}"
     );
     assert!(out.contains("shared memory: clean"), "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}
+
+/// The newest sample of a topic as `pbt echo --json` decodes it from shared memory.
+fn echo_json(ns: &str, topic: &str) -> serde_json::Value {
+    let out = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
+        .args([
+            "echo", topic, "--json", "--count", "1", "--timeout", "5", "--namespace", ns,
+        ])
+        .output()
+        .expect("pbt echo");
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().find(|l| l.starts_with('{')).unwrap_or_else(|| {
+        panic!(
+            "no sample of {topic}: {text} {}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    serde_json::from_str(line).unwrap()
+}
+
+fn floats(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn the_drivers_run_in_one_world_and_a_killed_world_resumes_where_the_arm_was() {
+    let ns = namespace("world");
+    let task = root().join("tests/e2e/tasks/hold.toml");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--task",
+            task.to_str().unwrap(),
+            "--duration",
+            "20",
+        ],
+    );
+    l.wait_for("all 6 processes ready");
+    let world = l.ready_pid("world");
+    l.wait_for("task   2/2 hold");
+    // What the drivers measure is the world's state: θ₂ of module 2 is the world's q[3] (to
+    // the encoder's step), where the task put it.
+    let q = floats(&echo_json(&ns, "world/state")["q"]);
+    let theta2 = module_theta(&ns, 2);
+    assert!((q[3] - 1.2).abs() < 0.05, "world q = {q:?}");
+    assert!((theta2 - q[3]).abs() < 1e-3, "module 2 θ {theta2} vs world {}", q[3]);
+    kill9(world);
+    let ended = l.wait_for("ended  world");
+    assert!(ended.contains("SIGKILL") && ended.contains("restarting"), "{ended}");
+    l.wait_for("resumed from 2 module state(s)");
+    l.wait_for("restarted world");
+    // The drivers lost the world and held their modules.
+    let held = l
+        .seen
+        .iter()
+        .filter(|s| s.contains("driver error, holding until reset") && s.contains("world"))
+        .count();
+    assert_eq!(held, 2, "both modules held:\n{}", l.seen.join("\n"));
+    let q2 = floats(&echo_json(&ns, "world/state")["q"]);
+    for (a, b) in q.iter().zip(&q2) {
+        assert!((a - b).abs() < 0.01, "the world resumed where the arm was: {q:?} → {q2:?}");
+    }
+    // The operator clears the hold; the modules follow the new world again.
+    let clear = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
+        .args(["estop", "--clear", "--namespace", &ns, "--config", ARM])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(
+        clear.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&clear.stdout),
+        String::from_utf8_lossy(&clear.stderr)
+    );
+    let m2 = echo_json(&ns, "module/2/state");
+    assert_eq!(m2["fault_flags"], 0, "{m2}");
+    let q3 = floats(&echo_json(&ns, "world/state")["q"]);
+    assert!((m2["theta_rad"].as_f64().unwrap() - q3[3]).abs() < 1e-3, "{m2} vs {q3:?}");
+    let (code, out) = l.finish();
+    assert!(out.contains("task: 1/2 steps"), "{out}");
+    let row = out
+        .lines()
+        .find(|r| r.trim_start().starts_with("world "))
+        .expect("summary row");
+    assert_eq!(row.split_whitespace().nth(4), Some("1"), "one restart: {row}");
+    assert!(out.contains("shared memory: clean"), "{out}");
+    assert_eq!(code, 1, "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }

@@ -46,14 +46,18 @@ FORBIDDEN_BY_LAYER = {
     "model": IO_CRATES,
     "math": IO_CRATES,
     "ipc": {"libloading", "rerun", "socketcan"},
+    # A plugin is loaded into the driver host, which has iceoryx2 already: a second copy in the
+    # same process hands out colliding node and port ids (measured: "Unable to deregister node").
+    "plugin": {"iceoryx2", "rerun"},
 }
 FORBIDDEN_BY_CRATE = {
     "pbt-plugin-sdk": {"iceoryx2", "rerun", "libloading"},
     "pbt-myactuator-protocol": {"iceoryx2", "rerun", "libloading", "socketcan"},
+    "pbt-world-link": {"iceoryx2", "rerun", "libloading", "socketcan"},
 }
 ONLY_LOGGER_HAS = {"rerun"}
 PLUGIN_ALLOWED_LAYERS = {"model", "math"}
-PLUGIN_ALLOWED_CRATES = {"pbt-plugin-sdk", "pbt-myactuator-protocol"}
+PLUGIN_ALLOWED_CRATES = {"pbt-plugin-sdk", "pbt-myactuator-protocol", "pbt-world-link"}
 
 
 def expected_name(folder):

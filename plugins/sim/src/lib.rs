@@ -7,11 +7,19 @@
 //! `clutch_tolerance_rad` with the scissor at rest, releases only when engaged; switching takes
 //! `clutch_time_s` with θ locked); the rigid bodies with `pbt-dynamics`.
 //!
+//! With the arm's world process running (`pbt-sim-world`, which `pbt launch` starts;
+//! `world = "auto"`, the default), the plugin is the module's window onto the world
+//! (`pbt-world-link`, at the socket the host names): `write` sends the motors' setpoints there,
+//! `read` returns the world's newest measurement of them, and the world couples every module
+//! and the host arm. A world silent for [`WORLD_SILENT_MS`] is a timeout fault (the host holds
+//! the module).
+//!
 //! Alone (`world = "off"`, or no world process in the namespace) the plugin steps a one-module
 //! world: the unit on a fixed, upright base with the mass the config says it carries
 //! (`load_kg`) at its end. Deterministic for a seed: time comes only from the host's
 //! `period_ns`, noise from SplitMix64.
 #![deny(missing_docs)]
+
 
 use pbt_model::{ArmSpec, Mode, ModeString, MotorRef, MotorSpec, Size, UnitMotors, UnitSpec};
 use pbt_plugin_sdk::{
@@ -24,12 +32,28 @@ use pbt_world::{
 
 pub use pbt_world::{MotorSettings, Noise, Settings, SplitMix64, WorldLink};
 
+/// A world measurement older than this is a timeout fault `[ms]`.
+pub const WORLD_SILENT_MS: u64 = 100;
+
+/// How long configure waits for the world's first measurement `[ms]` (`world = "auto"` and
+/// `"required"`).
+pub const WORLD_WAIT_MS: u64 = 300;
+
 /// The simulated module.
 pub struct SimDriver {
     desc: ModuleDescription,
     world: World,
     reading: ModuleReading,
     setpoints: Vec<Setpoint>,
+    remote: Option<Remote>,
+}
+
+/// The module in the world process.
+struct Remote {
+    client: pbt_world_link::WorldClient,
+    latest: pbt_world_link::State,
+    changed_ns: Option<u64>,
+    command: pbt_world_link::Command,
 }
 
 /// The one-unit arm a module alone stands for: its unit on a fixed base, its load as payload.
@@ -193,12 +217,17 @@ pub fn check_commands(commands: &Commands, n_motors: usize) -> Result<(), Driver
 }
 
 impl SimDriver {
-    /// True θ `[rad]`.
+    /// True when the module runs in the world process (else alone).
+    pub fn in_world(&self) -> bool {
+        self.remote.is_some()
+    }
+
+    /// True θ `[rad]` (of the module alone).
     pub fn theta(&self) -> f64 {
         self.world.q()[1]
     }
 
-    /// True φ `[rad]`.
+    /// True φ `[rad]` (of the module alone).
     pub fn phi(&self) -> f64 {
         self.world.q()[0]
     }
@@ -236,15 +265,51 @@ impl Driver for SimDriver {
         };
         let world = World::new(&spec, std::slice::from_ref(&settings), options)
             .map_err(|e| DriverError::config(e.to_string()))?;
+        let remote = match (settings.world, desc.world_socket.as_deref()) {
+            (WorldLink::Off, _) | (WorldLink::Auto, None) => None,
+            (WorldLink::Required, None) => {
+                return Err(DriverError::config(
+                    "world = \"required\" but the host named no world socket".to_string(),
+                ))
+            }
+            (link, Some(path)) => {
+                let wait = std::time::Duration::from_millis(WORLD_WAIT_MS);
+                let module = desc.index as u16;
+                match pbt_world_link::WorldClient::connect(std::path::Path::new(path), module, wait)
+                {
+                    Ok(Some((client, latest))) => Some(Remote {
+                        client,
+                        latest,
+                        changed_ns: None,
+                        command: pbt_world_link::Command {
+                            module,
+                            ..pbt_world_link::Command::default()
+                        },
+                    }),
+                    Ok(None) if link == WorldLink::Auto => None,
+                    Ok(None) => {
+                        return Err(DriverError::config(format!(
+                            "world = \"required\": no world process answered at {path} within {WORLD_WAIT_MS} ms (start pbt-sim-world)"
+                        )))
+                    }
+                    Err(e) => return Err(DriverError::config(e.to_string())),
+                }
+            }
+        };
         Ok(Self {
             setpoints: vec![Setpoint::default(); desc.motors.len()],
             desc,
             world,
             reading: ModuleReading::default(),
+            remote,
         })
     }
 
     fn takeover(&mut self, h: &HandOver) -> Result<(), DriverError> {
+        if self.remote.is_some() {
+            // The world holds the module's state; the hand-over agrees with it by construction.
+            return Ok(());
+        }
         let fb = h.feedback.motors();
         if fb.len() != self.desc.motors.len() {
             return Err(DriverError::other(format!(
@@ -282,6 +347,9 @@ impl Driver for SimDriver {
     }
 
     fn read(&mut self, time: &CycleTime, out: &mut Feedback) -> Result<(), DriverError> {
+        if let Some(r) = &mut self.remote {
+            return read_remote(r, time, out);
+        }
         let period_s = (time.period_ns.min(1_000_000_000) as f64) * 1e-9;
         if period_s > 0.0 {
             self.world.step(period_s).map_err(Self::physics)?;
@@ -300,8 +368,20 @@ impl Driver for SimDriver {
         Ok(())
     }
 
-    fn write(&mut self, _time: &CycleTime, commands: &Commands) -> Result<(), DriverError> {
+    fn write(&mut self, time: &CycleTime, commands: &Commands) -> Result<(), DriverError> {
         check_commands(commands, self.desc.motors.len())?;
+        if let Some(r) = &mut self.remote {
+            r.command.cycle = time.cycle;
+            r.command.clutch = clutch_of(commands.clutch);
+            r.command.setpoints.clear();
+            r.command
+                .setpoints
+                .extend(commands.motors().iter().map(setpoint));
+            return r
+                .client
+                .send(&r.command)
+                .map_err(|e| DriverError::timeout(e.to_string()));
+        }
         for (s, c) in self.setpoints.iter_mut().zip(commands.motors()) {
             *s = setpoint(c);
         }
@@ -309,6 +389,41 @@ impl Driver for SimDriver {
             .command_module(1, &self.setpoints, clutch_of(commands.clutch))
             .map_err(Self::physics)
     }
+}
+
+fn read_remote(r: &mut Remote, time: &CycleTime, out: &mut Feedback) -> Result<(), DriverError> {
+    let fresh = r
+        .client
+        .latest()
+        .map_err(|e| DriverError::timeout(e.to_string()))?;
+    let changed = match fresh {
+        Some(s) => {
+            let newer = s.step != r.latest.step;
+            r.latest = s;
+            newer
+        }
+        None => false,
+    };
+    if changed || r.changed_ns.is_none() {
+        r.changed_ns = Some(time.now_ns);
+    }
+    let silent_ms = time.now_ns.saturating_sub(r.changed_ns.unwrap_or(time.now_ns)) / 1_000_000;
+    if silent_ms > WORLD_SILENT_MS {
+        return Err(DriverError::timeout(format!(
+            "the world process has been silent for {silent_ms} ms (last step {})",
+            r.latest.step
+        )));
+    }
+    let s = &r.latest;
+    out.stamp_ns = time.now_ns;
+    out.n_motors = s.motors.len() as u32;
+    for (o, m) in out.motors.iter_mut().zip(&s.motors) {
+        *o = motor_feedback(m);
+    }
+    out.clutch = clutch_code(Some(s.clutch));
+    out.fault_flags = s.fault_flags;
+    out.set_fault_text(&s.fault_text);
+    Ok(())
 }
 
 pbt_plugin_sdk::export_driver!(

@@ -62,6 +62,8 @@ pub enum Sink {
 pub enum Proc {
     /// The rerun logger.
     Logger,
+    /// The simulated world (when every module uses the sim plugin).
+    World,
     /// One driver host per module.
     Drivers,
     /// Kinematics.
@@ -122,6 +124,7 @@ pub fn launch(a: &LaunchArgs) -> Result<ExitCode> {
             v.iter()
                 .map(|p| match p {
                     Proc::Logger => ProcessKind::Logger,
+                    Proc::World => ProcessKind::World,
                     Proc::Drivers => ProcessKind::Drivers,
                     Proc::Kinematics => ProcessKind::Kinematics,
                     Proc::Dynamics => ProcessKind::Dynamics,

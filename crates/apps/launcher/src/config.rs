@@ -9,6 +9,9 @@ use std::path::{Path, PathBuf};
 pub enum ProcessKind {
     /// The rerun logger (starts first so it records everything).
     Logger,
+    /// The simulated world (`pbt-sim-world`), before the drivers whose physics it is; started
+    /// only when every module uses the sim plugin.
+    World,
     /// One driver host per module.
     Drivers,
     /// The kinematics process.
@@ -21,8 +24,9 @@ pub enum ProcessKind {
 
 impl ProcessKind {
     /// Every kind, in start order.
-    pub const ALL: [ProcessKind; 5] = [
+    pub const ALL: [ProcessKind; 6] = [
         ProcessKind::Logger,
+        ProcessKind::World,
         ProcessKind::Drivers,
         ProcessKind::Kinematics,
         ProcessKind::Dynamics,
@@ -33,6 +37,7 @@ impl ProcessKind {
     pub fn program(self) -> &'static str {
         match self {
             ProcessKind::Logger => "pbt-logger",
+            ProcessKind::World => "pbt-sim-world",
             ProcessKind::Drivers => "pbt-driver-host",
             ProcessKind::Kinematics => "pbt-kinematics-node",
             ProcessKind::Dynamics => "pbt-dynamics-node",
@@ -128,6 +133,7 @@ impl Default for LaunchConfig {
         LaunchConfig {
             processes: vec![
                 ProcessKind::Logger,
+                ProcessKind::World,
                 ProcessKind::Drivers,
                 ProcessKind::Kinematics,
                 ProcessKind::Dynamics,

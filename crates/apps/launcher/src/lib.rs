@@ -19,7 +19,7 @@ pub mod task;
 pub use config::{LaunchConfig, ProcessKind, RerunSink, RestartConfig, RestartPolicy};
 pub use error::LaunchError;
 pub use pbt_ipc::namespace_files;
-pub use plan::{plugin_path, required_packages};
+pub use plan::{plugin_path, required_packages, world_serves};
 pub use process::ProcessSpec;
 pub use summary::{ProcessSummary, Summary};
 

@@ -34,6 +34,15 @@ pub fn required_packages(spec: &ArmSpec) -> Vec<String> {
     pkgs
 }
 
+/// Whether a launch of `spec` runs the world process: every module uses the sim plugin and
+/// none of them is told to run alone (`world = "off"`). A mixed arm's sim modules run alone.
+pub fn world_serves(spec: &ArmSpec) -> bool {
+    spec.units.iter().all(|u| {
+        u.driver.plugin == "sim"
+            && u.driver.config.get("world").and_then(|v| v.as_str()) != Some("off")
+    })
+}
+
 /// A restarted logger must not overwrite the recording of its first life: `run.rrd` becomes
 /// `run.restart1.rrd`, and so on.
 pub(crate) fn rename_recording(spec: &mut ProcessSpec, restart: u32) {
@@ -106,6 +115,21 @@ pub(crate) fn process_specs(
                 out.push(ProcessSpec {
                     name: "logger".into(),
                     program: program(ProcessKind::Logger)?,
+                    args,
+                    heartbeats: true,
+                });
+            }
+            ProcessKind::World => {
+                if !world_serves(spec) {
+                    continue;
+                }
+                let mut args = base.clone();
+                if let Some(scene) = &spec.scene {
+                    args.extend(["--scene".to_string(), scene.clone()]);
+                }
+                out.push(ProcessSpec {
+                    name: "world".into(),
+                    program: program(ProcessKind::World)?,
                     args,
                     heartbeats: true,
                 });

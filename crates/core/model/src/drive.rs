@@ -81,9 +81,11 @@ pub mod fault {
     pub const PAIR_MISMATCH: u32 = 1 << 10;
     /// A command was not followed: from a second source, stale, backward or stamped ahead.
     pub const COMMAND_DROPPED: u32 = 1 << 11;
+    /// The simulated world stopped the arm: a piece touched an obstacle or another piece.
+    pub const CONTACT: u32 = 1 << 12;
 
     /// Every bit with its lower-case name, in bit order.
-    pub const NAMES: [(u32, &str); 12] = [
+    pub const NAMES: [(u32, &str); 13] = [
         (OVER_TEMPERATURE, "over_temperature"),
         (OVER_CURRENT, "over_current"),
         (COMM_TIMEOUT, "comm_timeout"),
@@ -96,6 +98,7 @@ pub mod fault {
         (DRIVER, "driver"),
         (PAIR_MISMATCH, "pair_mismatch"),
         (COMMAND_DROPPED, "command_dropped"),
+        (CONTACT, "contact"),
     ];
 }
 

@@ -4,10 +4,10 @@
 //! the 1 kHz budget.
 
 use criterion::Criterion;
-use std::hint::black_box;
 use pbt_dynamics::{Dynamics, Integrator};
 use pbt_model::ArmSpec;
 use pbt_world::{Settings, World, WorldOptions};
+use std::hint::black_box;
 use std::time::Instant;
 
 fn arms() -> Vec<(&'static str, ArmSpec, Option<pbt_scene::Scene>)> {

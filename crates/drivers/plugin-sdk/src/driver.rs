@@ -188,6 +188,10 @@ pub struct ModuleDescription {
     pub mode0: u32,
     /// Motors.
     pub motors: Vec<MotorDescription>,
+    /// Where the arm's world process listens (`pbt-world-link`), for the sim plugin; the host
+    /// always says, whether a world runs or not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub world_socket: Option<String>,
 }
 
 impl ModuleDescription {
@@ -242,6 +246,7 @@ impl ModuleDescription {
                 motor(MotorRole::Bending, "X4-24", 9.0, 24.0, 1.9),
                 motor(MotorRole::Bending, "X4-24", 9.0, 24.0, 1.9),
             ],
+            world_socket: None,
         }
     }
 

@@ -11,7 +11,7 @@ use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as Sta
 use iceoryx2::service::Service as _;
 use pbt_msgs::{
     ArmKinematics, DynamicsOutput, Event, Heartbeat, Message, ModuleCommand, ModuleState,
-    Namespace, PlannerReply, PlannerRequest, Topic, TrajectorySegment,
+    Namespace, PlannerReply, PlannerRequest, Topic, TrajectorySegment, WorldState,
 };
 use serde_json::{json, Value};
 
@@ -41,7 +41,8 @@ fn dispatch<V: Visitor>(type_name: &str, v: V) -> Option<V::Output> {
         Heartbeat,
         Event,
         PlannerRequest,
-        PlannerReply
+        PlannerReply,
+        WorldState
     );
     None
 }

@@ -11,6 +11,7 @@
 //! - Per arm: [`ArmKinematics`], [`DynamicsOutput`], [`TrajectorySegment`].
 //! - Planner request-response: [`PlannerRequest`] → [`PlannerReply`].
 //! - Health: [`Heartbeat`], [`Event`].
+//! - The simulated world: [`WorldState`].
 //! - Names: [`Namespace`] builds every service name, [`Topic`] / [`RpcTopic`] bind a name to its
 //!   types.
 //!
@@ -41,6 +42,7 @@ mod names;
 mod plan;
 pub mod qos;
 mod text;
+mod world;
 
 pub use arm::{frame_index, ArmKinematics, DynamicsOutput, Pose, UnitFrame};
 pub use driver::{
@@ -63,6 +65,7 @@ pub use plan::{
 };
 pub use qos::{Delivery, Qos, RpcQos};
 pub use text::FixedStr;
+pub use world::{ContactReport, WorldState, MAX_CONTACTS};
 
 /// Most PBT units per arm (from `pbt-model`).
 pub const MAX_UNITS: usize = pbt_model::MAX_UNITS;
@@ -102,6 +105,7 @@ layouts! {
     PlannerReply => 35792, 8;
     Heartbeat => 304, 8;
     Event => 152, 8;
+    WorldState => 648, 8;
 }
 
 /// The layout entry for a type name, `None` for a type this build does not know.

@@ -136,6 +136,11 @@ impl Namespace {
         Ok(self.topic(&format!("module/{k}/command")))
     }
 
+    /// `pbt/<arm>/world/state`: the world as a whole.
+    pub fn world_state(&self) -> Topic<crate::WorldState> {
+        self.topic("world/state")
+    }
+
     /// `pbt/<arm>/kinematics`.
     pub fn kinematics(&self) -> Topic<ArmKinematics> {
         self.topic("kinematics")

@@ -772,7 +772,9 @@ fn wake_ns(rate_hz: f64) -> u64 {
 pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
     pbt_ipc::init_logging();
     let k = opts.module;
-    let params = ModuleParams::new(&opts.arm, k)?;
+    let mut params = ModuleParams::new(&opts.arm, k)?;
+    let world = pbt_world_link::socket_path(&pbt_ipc::arm_root(&opts.namespace));
+    params.description.world_socket = Some(world.display().to_string());
     let plugin = opts.plugin.clone().unwrap_or_else(|| params.plugin.clone());
     let path = resolve_plugin(&plugin)?;
     let config_text = params.config_text();

@@ -125,6 +125,7 @@ impl ModuleParams {
             theta0,
             mode0: u32::from(mode0 == Mode::Bending),
             motors,
+            world_socket: None,
         };
         Ok(Self {
             module: k,

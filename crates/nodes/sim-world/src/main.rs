@@ -1,0 +1,241 @@
+//! `pbt-sim-world`: one simulated world for the whole arm. Every module coupled on one
+//! rigid-body model in the modes its clutches give, the host arm's joints, each motor's model
+//! and the clutches (`pbt-world`), stepped at a fixed rate. Each module's sim plugin sends its
+//! motors' setpoints and reads the world's measurement of them over `pbt-world-link` (the
+//! socket `<arm root>/world.sock`); `world/state` carries the true joint state and the contacts.
+//!
+//! Started by `pbt launch` before the driver hosts whenever every module uses the sim plugin.
+//! A restarted world starts from the modules' last published states, so the arm does not jump.
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use pbt_ipc::{ArmArgs, CycleOptions, Flow};
+use pbt_model::{fault, ArmSpec};
+use pbt_msgs::{
+    ContactReport, Event, EventKind, FixedStr, WorldState, MAX_CONTACTS, MAX_JOINTS,
+    SEVERITY_CRITICAL,
+};
+use pbt_world::{ClutchState, ModuleReading, Settings, Touched, World, WorldOptions};
+use pbt_world_link::{State, WorldServer};
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(about = "One simulated world for the whole arm, served to the sim plugins")]
+struct Args {
+    #[command(flatten)]
+    node: ArmArgs,
+    /// Steps per second (each step advances the world by 1/rate of simulated time).
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// Check contacts against this scene (a reference name or a file). By default the arm
+    /// config's `scene`; without one, self-contacts only.
+    #[arg(long)]
+    scene: Option<String>,
+    /// Stop after this many steps (tests, benchmarks).
+    #[arg(long)]
+    max_steps: Option<u64>,
+}
+
+fn main() -> std::process::ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("pbt-sim-world: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+/// Each module's sim settings: its driver's own table when the driver is `sim`.
+fn module_settings(spec: &ArmSpec) -> Result<Vec<Settings>> {
+    spec.units
+        .iter()
+        .enumerate()
+        .map(|(i, u)| {
+            if u.driver.plugin != "sim" {
+                return Ok(Settings::default());
+            }
+            let table = u.driver.config.clone();
+            table
+                .try_into()
+                .with_context(|| format!("module {}: driver.config of the sim plugin", i + 1))
+        })
+        .collect()
+}
+
+/// Starts from the modules' last published states when there are any (a restart).
+fn resume(node: &pbt_ipc::Node, ns: &pbt_msgs::Namespace, spec: &mut ArmSpec) -> Result<usize> {
+    let subs = pbt_ipc::arm::module_state_subscribers(node, ns, spec.n_units())?;
+    let deadline = Instant::now() + Duration::from_millis(100);
+    let mut found = 0;
+    let mut modes = spec.modes.modes().to_vec();
+    for (i, s) in subs.iter().enumerate() {
+        let state = loop {
+            if let Some(v) = s.latest_value()? {
+                break Some(v);
+            }
+            if Instant::now() >= deadline {
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        if let Some(v) = state {
+            let (p, t) = (spec.phi_index(i), spec.theta_index(i));
+            spec.q0[p] = v.phi_rad;
+            spec.q0[t] = v.theta_rad;
+            if let Some(m) = v.mode() {
+                modes[i] = m;
+            }
+            found += 1;
+        }
+    }
+    spec.modes = pbt_model::ModeString::new(modes)?;
+    Ok(found)
+}
+
+fn run(args: Args) -> Result<()> {
+    let (mut spec, ns) = args.node.load()?;
+    anyhow::ensure!(
+        args.rate.is_finite() && (10.0..=100_000.0).contains(&args.rate),
+        "--rate must be 10 to 100000 steps per second, got {}",
+        args.rate
+    );
+    let node = pbt_ipc::Node::new(&ns, "world")?;
+    let n = spec.n_units();
+    spec.q0.resize(spec.dof(), 0.0);
+    let resumed = resume(&node, &ns, &mut spec)?;
+    let settings = module_settings(&spec)?;
+    let first = settings.first().cloned().unwrap_or_default();
+    let options = WorldOptions {
+        substeps_per_ms: first.substeps,
+        seed: first.seed,
+        ..WorldOptions::default()
+    };
+    let scene = match args.scene.as_ref().or(spec.scene.as_ref()) {
+        Some(name) => pbt_scene::resolve(name).with_context(|| format!("scene {name}"))?,
+        None => pbt_scene::reference("free")?,
+    };
+    let mut world = World::new(&spec, &settings, options)?.with_scene(&scene)?;
+    let names: Vec<String> = scene.objects.iter().map(|o| o.name.clone()).collect();
+    let socket = pbt_world_link::socket_path(&pbt_ipc::arm_root(&ns));
+    let mut link = WorldServer::bind(&socket, n)?;
+    let whole = node.publisher(&ns.world_state())?;
+    let events = node.publisher(&ns.events())?;
+    eprintln!(
+        "pbt-sim-world: {n} module(s){} at {} Hz, contacts against `{}` ({} object(s)){}",
+        if spec.host.is_some() {
+            " on a host arm"
+        } else {
+            ""
+        },
+        args.rate,
+        scene.name,
+        names.len(),
+        if resumed > 0 {
+            format!(", resumed from {resumed} module state(s)")
+        } else {
+            String::new()
+        }
+    );
+    let period = Duration::from_secs_f64(1.0 / args.rate);
+    let mut opts = CycleOptions::new(period);
+    opts.max_cycles = args.max_steps;
+    let mut reading = ModuleReading::default();
+    let mut state = State {
+        module: 0,
+        step: 0,
+        sim_time_ns: 0,
+        clutch: ClutchState::Released,
+        stopped: false,
+        fault_flags: 0,
+        motors: Vec::new(),
+        fault_text: String::new(),
+    };
+    let mut refused: Option<String> = None;
+    let mut last_index: Option<u64> = None;
+    let mut step: u64 = 0;
+    let mut was_touching = false;
+    node.run_cycle(&opts, |cycle| -> Result<Flow> {
+        link.poll(|c| {
+            let k = usize::from(c.module);
+            if let Err(e) = world.command_module(k, &c.setpoints, c.clutch) {
+                refused.get_or_insert(e.to_string());
+            }
+        })?;
+        if let Some(why) = refused.take() {
+            eprintln!("pbt-sim-world: refused a command: {why}");
+        }
+        let slots = last_index.map_or(1, |l| cycle.index.saturating_sub(l).max(1));
+        last_index = Some(cycle.index);
+        world.step(slots as f64 * period.as_secs_f64())?;
+        step += 1;
+        let now = pbt_msgs::monotonic_ns();
+        let sim_ns = (world.time_s() * 1e9) as u64;
+        let stopped = world.stopped();
+        for k in 1..=n {
+            world.read_module(k, &mut reading)?;
+            state.module = k as u16;
+            state.step = step;
+            state.sim_time_ns = sim_ns;
+            state.clutch = reading.clutch.unwrap_or(ClutchState::Released);
+            state.stopped = stopped;
+            state.fault_flags = reading.fault_flags | if stopped { fault::CONTACT } else { 0 };
+            std::mem::swap(&mut state.motors, &mut reading.motors);
+            std::mem::swap(&mut state.fault_text, &mut reading.fault_text);
+            link.send_state(&state)?;
+        }
+        let describe = |c: &pbt_world::WorldContact| match c.other {
+            Touched::Object(o) => {
+                format!("{} ↔ {}", c.piece, names.get(o).map_or("?", String::as_str))
+            }
+            Touched::Piece(p) => format!("{} ↔ {p}", c.piece),
+        };
+        let contacts = world.contacts();
+        whole.publish_with(|w| {
+            *w = WorldState {
+                step,
+                sim_time_ns: sim_ns,
+                n_joints: world.q().len().min(MAX_JOINTS) as u8,
+                modes: world.modes().to_bits(),
+                n_units: n as u8,
+                n_contacts: contacts.len().min(MAX_CONTACTS) as u8,
+                stopped: u8::from(stopped),
+                ..WorldState::default()
+            };
+            for (o, q) in w.q.iter_mut().zip(world.q()) {
+                *o = *q;
+            }
+            for (o, v) in w.qd.iter_mut().zip(world.qd()) {
+                *o = *v;
+            }
+            for (o, c) in w.contacts.iter_mut().zip(contacts) {
+                *o = ContactReport {
+                    depth_m: c.depth,
+                    pair: FixedStr::new(&describe(c)),
+                };
+            }
+            w.header.stamp_ns = now;
+        })?;
+        let touching = !contacts.is_empty();
+        if touching && !was_touching {
+            let c = contacts[0];
+            let text = format!("contact: {}, {:.1} mm", describe(&c), c.depth * 1e3);
+            eprintln!(
+                "pbt-sim-world: {text}{}",
+                if stopped { "; the arm stops" } else { "" }
+            );
+            events.publish(&Event {
+                kind: EventKind::Fault as u16,
+                severity: SEVERITY_CRITICAL,
+                code: fault::CONTACT,
+                value: (c.depth * 1e6) as i64,
+                source: FixedStr::new("world"),
+                text: FixedStr::new(&text),
+                ..Event::default()
+            })?;
+        }
+        was_touching = touching;
+        Ok(Flow::Continue)
+    })?;
+    Ok(())
+}
