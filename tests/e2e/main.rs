@@ -255,7 +255,7 @@ fn killing_the_launcher_leaves_no_orphan() {
         .filter(|s| s.contains("  ready  "))
         .map(|s| Launcher::pid_of(s))
         .collect();
-    assert_eq!(pids.len(), 5);
+    assert_eq!(pids.len(), 6);
     assert!(pids.iter().all(|p| alive(*p)));
     kill9(l.child.id());
     let _ = l.child.wait();
@@ -612,17 +612,28 @@ fn restarts_back_off_and_the_launch_gives_up_after_max_restarts() {
 fn echo_json(ns: &str, topic: &str) -> serde_json::Value {
     let out = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
         .args([
-            "echo", topic, "--json", "--count", "1", "--timeout", "5", "--namespace", ns,
+            "echo",
+            topic,
+            "--json",
+            "--count",
+            "1",
+            "--timeout",
+            "5",
+            "--namespace",
+            ns,
         ])
         .output()
         .expect("pbt echo");
     let text = String::from_utf8_lossy(&out.stdout);
-    let line = text.lines().find(|l| l.starts_with('{')).unwrap_or_else(|| {
-        panic!(
-            "no sample of {topic}: {text} {}",
-            String::from_utf8_lossy(&out.stderr)
-        )
-    });
+    let line = text
+        .lines()
+        .find(|l| l.starts_with('{'))
+        .unwrap_or_else(|| {
+            panic!(
+                "no sample of {topic}: {text} {}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
     serde_json::from_str(line).unwrap()
 }
 
@@ -659,10 +670,17 @@ fn the_drivers_run_in_one_world_and_a_killed_world_resumes_where_the_arm_was() {
     let q = floats(&echo_json(&ns, "world/state")["q"]);
     let theta2 = module_theta(&ns, 2);
     assert!((q[3] - 1.2).abs() < 0.05, "world q = {q:?}");
-    assert!((theta2 - q[3]).abs() < 1e-3, "module 2 θ {theta2} vs world {}", q[3]);
+    assert!(
+        (theta2 - q[3]).abs() < 1e-3,
+        "module 2 θ {theta2} vs world {}",
+        q[3]
+    );
     kill9(world);
     let ended = l.wait_for("ended  world");
-    assert!(ended.contains("SIGKILL") && ended.contains("restarting"), "{ended}");
+    assert!(
+        ended.contains("SIGKILL") && ended.contains("restarting"),
+        "{ended}"
+    );
     l.wait_for("resumed from 2 module state(s)");
     l.wait_for("restarted world");
     // The drivers lost the world and held their modules.
@@ -674,7 +692,10 @@ fn the_drivers_run_in_one_world_and_a_killed_world_resumes_where_the_arm_was() {
     assert_eq!(held, 2, "both modules held:\n{}", l.seen.join("\n"));
     let q2 = floats(&echo_json(&ns, "world/state")["q"]);
     for (a, b) in q.iter().zip(&q2) {
-        assert!((a - b).abs() < 0.01, "the world resumed where the arm was: {q:?} → {q2:?}");
+        assert!(
+            (a - b).abs() < 0.01,
+            "the world resumed where the arm was: {q:?} → {q2:?}"
+        );
     }
     // The operator clears the hold; the modules follow the new world again.
     let clear = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
@@ -691,14 +712,21 @@ fn the_drivers_run_in_one_world_and_a_killed_world_resumes_where_the_arm_was() {
     let m2 = echo_json(&ns, "module/2/state");
     assert_eq!(m2["fault_flags"], 0, "{m2}");
     let q3 = floats(&echo_json(&ns, "world/state")["q"]);
-    assert!((m2["theta_rad"].as_f64().unwrap() - q3[3]).abs() < 1e-3, "{m2} vs {q3:?}");
+    assert!(
+        (m2["theta_rad"].as_f64().unwrap() - q3[3]).abs() < 1e-3,
+        "{m2} vs {q3:?}"
+    );
     let (code, out) = l.finish();
     assert!(out.contains("task: 1/2 steps"), "{out}");
     let row = out
         .lines()
         .find(|r| r.trim_start().starts_with("world "))
         .expect("summary row");
-    assert_eq!(row.split_whitespace().nth(4), Some("1"), "one restart: {row}");
+    assert_eq!(
+        row.split_whitespace().nth(4),
+        Some("1"),
+        "one restart: {row}"
+    );
     assert!(out.contains("shared memory: clean"), "{out}");
     assert_eq!(code, 1, "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));

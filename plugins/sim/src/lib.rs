@@ -20,7 +20,6 @@
 //! `period_ns`, noise from SplitMix64.
 #![deny(missing_docs)]
 
-
 use pbt_model::{ArmSpec, Mode, ModeString, MotorRef, MotorSpec, Size, UnitMotors, UnitSpec};
 use pbt_plugin_sdk::{
     clutch, clutch_request, motor_mode, Commands, Config, CycleTime, Driver, DriverError, Feedback,
@@ -407,7 +406,10 @@ fn read_remote(r: &mut Remote, time: &CycleTime, out: &mut Feedback) -> Result<(
     if changed || r.changed_ns.is_none() {
         r.changed_ns = Some(time.now_ns);
     }
-    let silent_ms = time.now_ns.saturating_sub(r.changed_ns.unwrap_or(time.now_ns)) / 1_000_000;
+    let silent_ms = time
+        .now_ns
+        .saturating_sub(r.changed_ns.unwrap_or(time.now_ns))
+        / 1_000_000;
     if silent_ms > WORLD_SILENT_MS {
         return Err(DriverError::timeout(format!(
             "the world process has been silent for {silent_ms} ms (last step {})",

@@ -280,3 +280,87 @@ fn bending_into_the_wall_is_a_contact_and_stops_the_arm() {
         }
     }
 }
+
+/// The feed-forward a controller computes with `pbt-dynamics` (τ = ID(q, q̇, q̈) plus the
+/// rotors' k²J q̈), sent as motor torques through the drives, makes the world accelerate by
+/// exactly that q̈: the world's physics and the dynamics process's model agree.
+#[test]
+fn the_world_accelerates_exactly_as_the_feed_forward_asks() {
+    let mut rng = pbt_world::SplitMix64::new(20240607);
+    let mut uniform = |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f64();
+    let mut s = Settings::default();
+    s.motor.friction_nm_s_per_rad = 0.0;
+    s.joint_friction_nm_s_per_rad = 0.0;
+    let rotor = s.motor.rotor_inertia_kgm2;
+    let mut worst: f64 = 0.0;
+    for modes in ["PP", "PB", "BP", "BB"] {
+        for _ in 0..10 {
+            let mut spec = ArmSpec::demo_two_units();
+            spec.modes = modes.parse().unwrap();
+            let theta = |m: char, u: &mut dyn FnMut(f64, f64) -> f64| {
+                if m == 'P' {
+                    u(0.3, 2.5)
+                } else {
+                    u(-1.5, 1.5)
+                }
+            };
+            let m: Vec<char> = modes.chars().collect();
+            spec.q0 = vec![
+                uniform(-1.0, 1.0),
+                theta(m[0], &mut uniform),
+                uniform(-1.0, 1.0),
+                theta(m[1], &mut uniform),
+            ];
+            let qd: Vec<f64> = (0..4).map(|_| uniform(-0.5, 0.5)).collect();
+            let qdd: Vec<f64> = (0..4).map(|_| uniform(-1.0, 1.0)).collect();
+            let h = 2.5e-4;
+            let mut w = World::new(&spec, &[s.clone()], WorldOptions::default()).unwrap();
+            w.set_module_state(1, [spec.q0[0], spec.q0[1]], [qd[0], qd[1]])
+                .unwrap();
+            w.set_module_state(2, [spec.q0[2], spec.q0[3]], [qd[2], qd[3]])
+                .unwrap();
+            let d = Dynamics::new(&spec, &spec.modes).unwrap();
+            let tau = d.inverse_dynamics(&spec.q0, &qd, &qdd).unwrap();
+            for k in 1..=2 {
+                let unit = &spec.units[k - 1];
+                let module = w.module(k).unwrap();
+                let mode = module.mode();
+                let ratio = unit.transmission().theta_ratio(mode);
+                let drive = if mode == Mode::Bending {
+                    module.bending.clone()
+                } else {
+                    module.linear.clone()
+                };
+                let n_drive = drive.len() as f64;
+                let (p, t) = (2 * (k - 1), 2 * (k - 1) + 1);
+                let mut set = vec![
+                    Setpoint {
+                        mode: MotorMode::Torque,
+                        ..Setpoint::default()
+                    };
+                    module.motors.len()
+                ];
+                set[module.base].torque_nm = tau[p] + rotor * qdd[p];
+                // τ_θ = k Σ τ_motor, and each rotor adds k² J to θ's inertia.
+                let per_motor =
+                    (tau[t] + n_drive * ratio * ratio * rotor * qdd[t]) / (ratio * n_drive);
+                for &i in &drive {
+                    set[i].torque_nm = per_motor;
+                }
+                w.command_module(k, &set, ClutchRequest::Keep).unwrap();
+            }
+            w.step(h).unwrap();
+            for j in 0..4 {
+                let got = (w.qd()[j] - qd[j]) / h;
+                worst = worst.max((got - qdd[j]).abs());
+                assert!(
+                    (got - qdd[j]).abs() < 1e-9,
+                    "{modes} joint {j}: q̈ {got} vs {} at q = {:?}",
+                    qdd[j],
+                    spec.q0
+                );
+            }
+        }
+    }
+    eprintln!("largest q̈ difference {worst:e} rad/s²");
+}

@@ -107,12 +107,16 @@ static CLIENTS: AtomicU64 = AtomicU64::new(0);
 
 impl WorldClient {
     /// Connects module `module`'s plugin to the world at `server`; waits up to `wait` for the
-    /// world's first state. `Ok(None)` when no world answered in time.
+    /// world's first state. `Ok(None)` at once when there is no socket at `server`, and when no
+    /// world answered in time.
     pub fn connect(
         server: &Path,
         module: u16,
         wait: Duration,
     ) -> Result<Option<(Self, State)>, LinkError> {
+        if !server.exists() {
+            return Ok(None);
+        }
         let dir = server.parent().unwrap_or(Path::new("."));
         let own = dir.join(format!(
             "w{module}-{}-{}.sock",
@@ -178,7 +182,12 @@ impl WorldClient {
                 // A restarted world binds a new socket at the same path: connect to it.
                 if self.sock.connect(&self.server).is_ok() {
                     let data = std::mem::take(&mut self.buf);
-                    encode(&Datagram::Hello { module: self.module }, &mut self.buf);
+                    encode(
+                        &Datagram::Hello {
+                            module: self.module,
+                        },
+                        &mut self.buf,
+                    );
                     let hello = self.sock.send(&self.buf).is_ok();
                     self.buf = data;
                     if hello && self.sock.send(&self.buf).is_ok() {
