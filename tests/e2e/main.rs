@@ -681,7 +681,7 @@ fn the_drivers_run_in_one_world_and_a_killed_world_resumes_where_the_arm_was() {
         ended.contains("SIGKILL") && ended.contains("restarting"),
         "{ended}"
     );
-    l.wait_for("resumed from 2 module state(s)");
+    l.wait_for("resumed from 2 measured state(s)");
     l.wait_for("restarted world");
     // The drivers lost the world and held their modules.
     let held = l
@@ -729,5 +729,42 @@ fn the_drivers_run_in_one_world_and_a_killed_world_resumes_where_the_arm_was() {
     );
     assert!(out.contains("shared memory: clean"), "{out}");
     assert_eq!(code, 1, "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}
+
+#[test]
+fn the_ur5_host_joints_are_planned_executed_on_the_world_and_measured() {
+    let ns = namespace("ur5");
+    let task = root().join("tests/e2e/tasks/ur5_host.toml");
+    let mut l = Launcher::start(
+        "configs/pbt_wrist_ur5.toml",
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    );
+    l.wait_for("ready  host");
+    l.wait_for("task   2/3 hold");
+    // The step counted only once the measured joints, the UR5's among them, were at its goal.
+    let h = echo_json(&ns, "host/state");
+    let q = floats(&h["q"]);
+    let want = [0.4, -1.3, 1.3];
+    for (j, w) in want.iter().enumerate() {
+        assert!(
+            (q[j] - w).abs() < 0.05,
+            "host joint {j}: {} vs {w} ({h})",
+            q[j]
+        );
+    }
+    let (code, out) = l.finish();
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("task: 3/3 steps"), "{out}");
+    let goal_err = max_goal_error(&out);
+    assert!(goal_err <= 20.0, "goal error {goal_err} mrad: {out}");
+    assert!(out.contains("shared memory: clean"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }

@@ -66,6 +66,8 @@ pub enum Proc {
     World,
     /// One driver host per module.
     Drivers,
+    /// The host arm's driver (arms on a host arm).
+    Host,
     /// Kinematics.
     Kinematics,
     /// Dynamics.
@@ -126,6 +128,7 @@ pub fn launch(a: &LaunchArgs) -> Result<ExitCode> {
                     Proc::Logger => ProcessKind::Logger,
                     Proc::World => ProcessKind::World,
                     Proc::Drivers => ProcessKind::Drivers,
+                    Proc::Host => ProcessKind::Host,
                     Proc::Kinematics => ProcessKind::Kinematics,
                     Proc::Dynamics => ProcessKind::Dynamics,
                     Proc::Planner => ProcessKind::Planner,

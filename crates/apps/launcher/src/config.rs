@@ -14,6 +14,8 @@ pub enum ProcessKind {
     World,
     /// One driver host per module.
     Drivers,
+    /// The host arm's driver (`pbt-host-driver`), for an arm on a host arm whose world runs.
+    Host,
     /// The kinematics process.
     Kinematics,
     /// The dynamics process.
@@ -24,10 +26,11 @@ pub enum ProcessKind {
 
 impl ProcessKind {
     /// Every kind, in start order.
-    pub const ALL: [ProcessKind; 6] = [
+    pub const ALL: [ProcessKind; 7] = [
         ProcessKind::Logger,
         ProcessKind::World,
         ProcessKind::Drivers,
+        ProcessKind::Host,
         ProcessKind::Kinematics,
         ProcessKind::Dynamics,
         ProcessKind::Planner,
@@ -39,6 +42,7 @@ impl ProcessKind {
             ProcessKind::Logger => "pbt-logger",
             ProcessKind::World => "pbt-sim-world",
             ProcessKind::Drivers => "pbt-driver-host",
+            ProcessKind::Host => "pbt-host-driver",
             ProcessKind::Kinematics => "pbt-kinematics-node",
             ProcessKind::Dynamics => "pbt-dynamics-node",
             ProcessKind::Planner => "pbt-planner-node",
@@ -135,6 +139,7 @@ impl Default for LaunchConfig {
                 ProcessKind::Logger,
                 ProcessKind::World,
                 ProcessKind::Drivers,
+                ProcessKind::Host,
                 ProcessKind::Kinematics,
                 ProcessKind::Dynamics,
                 ProcessKind::Planner,

@@ -168,6 +168,17 @@ pub(crate) fn process_specs(
                     });
                 }
             }
+            ProcessKind::Host => {
+                if spec.host.is_none() || !world_serves(spec) {
+                    continue;
+                }
+                out.push(ProcessSpec {
+                    name: "host".into(),
+                    program: program(ProcessKind::Host)?,
+                    args: base.clone(),
+                    heartbeats: true,
+                });
+            }
             ProcessKind::Kinematics => out.push(ProcessSpec {
                 name: "kinematics".into(),
                 program: program(ProcessKind::Kinematics)?,

@@ -2,6 +2,7 @@
 //! its module's window onto the world. It sends its motors' setpoints ([`Command`]) and reads
 //! the world's measurement of them ([`State`]), one datagram each on a Unix datagram socket in
 //! the arm's private folder (`<arm root>/world.sock`, the driver host tells the plugin where).
+//! Module 0 is the host arm (its driver, `pbt-host-driver`, speaks the same link).
 //!
 //! Why a socket and not the arm's iceoryx2 services: a plugin is a shared library with its own
 //! copy of every crate it links, and two iceoryx2 instances in one process (the host's and the
@@ -243,7 +244,8 @@ pub struct WorldServer {
 }
 
 impl WorldServer {
-    /// Binds `path` (replacing a stale socket) for an arm of `modules` modules.
+    /// Binds `path` (replacing a stale socket) for an arm of `modules` modules (and module 0,
+    /// the host arm).
     pub fn bind(path: impl AsRef<Path>, modules: usize) -> Result<Self, LinkError> {
         let path = path.as_ref().to_path_buf();
         let _ = std::fs::remove_file(&path);
@@ -253,7 +255,7 @@ impl WorldServer {
         Ok(Self {
             sock,
             path,
-            peers: vec![None; modules],
+            peers: vec![None; modules + 1],
             buf: Vec::with_capacity(codec::MAX_DATAGRAM),
             rbuf: vec![0; codec::MAX_DATAGRAM + 16],
         })
@@ -264,11 +266,9 @@ impl WorldServer {
         &self.path
     }
 
-    /// Whether module k has a plugin connected.
+    /// Whether module k (0: the host arm) has a driver connected.
     pub fn connected(&self, k: usize) -> bool {
-        k.checked_sub(1)
-            .and_then(|i| self.peers.get(i))
-            .is_some_and(Option::is_some)
+        self.peers.get(k).is_some_and(Option::is_some)
     }
 
     /// Takes every datagram that arrived: hellos register their sender as module k's plugin,
@@ -290,10 +290,7 @@ impl WorldServer {
                 Datagram::Command(c) => c.module,
                 Datagram::State(_) => continue,
             };
-            let Some(slot) = usize::from(module)
-                .checked_sub(1)
-                .and_then(|i| self.peers.get_mut(i))
-            else {
+            let Some(slot) = self.peers.get_mut(usize::from(module)) else {
                 continue;
             };
             if let Some(p) = from.as_pathname() {
@@ -311,9 +308,7 @@ impl WorldServer {
     /// Sends module `s.module`'s state to its plugin, if one is connected; a plugin that went
     /// away is forgotten.
     pub fn send_state(&mut self, s: &State) -> Result<(), LinkError> {
-        let Some(i) = usize::from(s.module).checked_sub(1) else {
-            return Ok(());
-        };
+        let i = usize::from(s.module);
         let Some(Some(peer)) = self.peers.get(i) else {
             return Ok(());
         };

@@ -4,7 +4,7 @@
 use crate::iceoryx2::prelude::CallbackProgression;
 use crate::{CycleStats, Node, NodeError, OpenError, SendError, Subscriber};
 use pbt_model::{ArmSpec, Mode, ModeString};
-use pbt_msgs::{ModuleState, Namespace, NodeRunState};
+use pbt_msgs::{HostState, ModuleState, Namespace, NodeRunState};
 use std::time::{Duration, Instant};
 
 /// The arm's measured joint state.
@@ -25,8 +25,10 @@ pub struct JointState {
 pub struct ArmState {
     /// Newest state per module (index = unit, 0-based); `None` until one arrived.
     pub modules: Vec<Option<ModuleState>>,
-    /// Host-arm joints (held at the config's q0: no host driver yet).
+    /// Host-arm joints: the config's q0 until the host driver's first state.
     pub host_q: Vec<f64>,
+    /// Host-arm joint velocities.
+    pub host_qd: Vec<f64>,
 }
 
 impl ArmState {
@@ -35,13 +37,35 @@ impl ArmState {
         ArmState {
             modules: vec![None; spec.n_units()],
             host_q: spec.q0[..spec.host_dof()].to_vec(),
+            host_qd: vec![0.0; spec.host_dof()],
         }
+    }
+
+    /// Takes the host arm's joints from its driver's state.
+    pub fn set_host(&mut self, s: &HostState) {
+        for (o, v) in self.host_q.iter_mut().zip(s.q()) {
+            *o = *v;
+        }
+        for (o, v) in self.host_qd.iter_mut().zip(s.qd()) {
+            *o = *v;
+        }
+    }
+
+    /// Reads the newest host state from `sub`, when the arm has a host.
+    pub fn update_host(
+        &mut self,
+        sub: Option<&Subscriber<HostState>>,
+    ) -> Result<(), crate::ReceiveError> {
+        if let Some(r) = sub.map(Subscriber::latest).transpose()?.flatten() {
+            self.set_host(r.value());
+        }
+        Ok(())
     }
 
     /// q, q̇, the modes and the source sequence numbers, once every module reported.
     pub fn joint_state(&self) -> Option<JointState> {
         let mut q = self.host_q.clone();
-        let mut qd = vec![0.0; q.len()];
+        let mut qd = self.host_qd.clone();
         let mut modes = Vec::with_capacity(self.modules.len());
         let mut seqs = Vec::with_capacity(self.modules.len());
         for m in &self.modules {
@@ -101,6 +125,18 @@ pub fn module_state_subscribers(
     (1..=n)
         .map(|k| Ok(node.waking_subscriber(&ns.module_state(k)?)?))
         .collect()
+}
+
+/// A subscriber to the host arm's state, when `spec` has a host arm.
+pub fn host_state_subscriber(
+    node: &Node,
+    ns: &Namespace,
+    spec: &ArmSpec,
+) -> Result<Option<Subscriber<HostState>>, SampleLoopError> {
+    if spec.host.is_none() {
+        return Ok(None);
+    }
+    Ok(Some(node.subscriber(&ns.host_state())?))
 }
 
 /// Sleeps until any of `triggers` has a sample (or `idle` passes), then calls `step`; publishes

@@ -11,6 +11,7 @@
 //! - Per arm: [`ArmKinematics`], [`DynamicsOutput`], [`TrajectorySegment`].
 //! - Planner request-response: [`PlannerRequest`] → [`PlannerReply`].
 //! - Health: [`Heartbeat`], [`Event`].
+//! - The host arm: [`HostState`], [`HostCommand`].
 //! - The simulated world: [`WorldState`].
 //! - Names: [`Namespace`] builds every service name, [`Topic`] / [`RpcTopic`] bind a name to its
 //!   types.
@@ -36,6 +37,7 @@
 mod arm;
 mod driver;
 mod health;
+mod host;
 mod message;
 mod module;
 mod names;
@@ -54,6 +56,7 @@ pub use health::{
     CODE_TRAJECTORY_DONE, CODE_TRAJECTORY_FAILED, CODE_TRAJECTORY_STARTED, JITTER_BUCKETS,
     JITTER_BUCKET_EDGES_NS, SEVERITY_CRITICAL, SEVERITY_INFO, SEVERITY_WARNING,
 };
+pub use host::{HostCommand, HostState};
 pub use message::{monotonic_ns, split_type_name, Header, Message, TypeLayout};
 pub use module::{
     fault, mode_code, mode_from_code, Clutch, Control, ModuleCommand, ModuleState, MotorState,
@@ -106,6 +109,8 @@ layouts! {
     Heartbeat => 304, 8;
     Event => 152, 8;
     WorldState => 648, 8;
+    HostState => 216, 8;
+    HostCommand => 128, 8;
 }
 
 /// The layout entry for a type name, `None` for a type this build does not know.

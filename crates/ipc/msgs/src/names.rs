@@ -136,6 +136,16 @@ impl Namespace {
         Ok(self.topic(&format!("module/{k}/command")))
     }
 
+    /// `pbt/<arm>/host/state`: the host arm's measured joints.
+    pub fn host_state(&self) -> Topic<crate::HostState> {
+        self.topic("host/state")
+    }
+
+    /// `pbt/<arm>/host/command`: the host arm's joint setpoints.
+    pub fn host_command(&self) -> Topic<crate::HostCommand> {
+        self.topic("host/command")
+    }
+
     /// `pbt/<arm>/world/state`: the world as a whole.
     pub fn world_state(&self) -> Topic<crate::WorldState> {
         self.topic("world/state")

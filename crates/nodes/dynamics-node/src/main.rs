@@ -44,6 +44,7 @@ fn run(args: Args) -> Result<()> {
     let host = spec.host_dof();
     let triggers = vec![node.waking_subscriber(&ns.kinematics())?];
     let states = module_state_subscribers(&node, &ns, n)?;
+    let host_state = pbt_ipc::arm::host_state_subscriber(&node, &ns, &spec)?;
     let commands = (1..=n)
         .map(|k| Ok(node.subscriber(&ns.module_command(k)?)?))
         .collect::<Result<Vec<_>>>()?;
@@ -62,6 +63,7 @@ fn run(args: Args) -> Result<()> {
                 arm_state.modules[k] = Some(*r.value());
             }
         }
+        arm_state.update_host(host_state.as_ref())?;
         for (k, c) in commands.iter().enumerate() {
             while let Some(cmd) = c.next()? {
                 let cmd: &ModuleCommand = cmd.value();

@@ -40,6 +40,7 @@ fn run(args: Args) -> Result<()> {
     let node = pbt_ipc::Node::new(&ns, "kinematics")?;
     let arm = Arm::new(&spec);
     let subs = module_state_subscribers(&node, &ns, spec.n_units())?;
+    let host = pbt_ipc::arm::host_state_subscriber(&node, &ns, &spec)?;
     let publisher = node.publisher(&ns.kinematics())?;
     let mut state = ArmState::new(&spec);
     run_on_samples::<_, anyhow::Error>(&node, &subs, Duration::from_millis(100), || {
@@ -50,6 +51,7 @@ fn run(args: Args) -> Result<()> {
                 fresh = true;
             }
         }
+        state.update_host(host.as_ref())?;
         let Some(js) = state.joint_state().filter(|_| fresh) else {
             return Ok(false);
         };

@@ -159,6 +159,11 @@ fn run(args: Args) -> Result<()> {
     let n_units = spec.n_units();
     let host = spec.host_dof();
     let states = module_state_subscribers(&node, &ns, n_units)?;
+    let host_state = pbt_ipc::arm::host_state_subscriber(&node, &ns, &spec)?;
+    let host_command = match spec.host {
+        Some(_) => Some(node.publisher(&ns.host_command())?),
+        None => None,
+    };
     let commands = (1..=n_units)
         .map(|k| Ok(node.publisher(&ns.module_command(k)?)?))
         .collect::<Result<Vec<_>>>()?;
@@ -203,6 +208,7 @@ fn run(args: Args) -> Result<()> {
                 arm_state.modules[k] = Some(*r.value());
             }
         }
+        arm_state.update_host(host_state.as_ref())?;
         let measured = arm_state.joint_state();
         let all_fresh = arm_state
             .modules
@@ -338,6 +344,18 @@ fn run(args: Args) -> Result<()> {
                 (q.clone(), vec![0.0; q.len()], m)
             }
         };
+        if let Some(p) = &host_command {
+            let mut c = pbt_msgs::HostCommand {
+                n_joints: host as u8,
+                deadline_ns: now + 50 * period_ns.max(1_000_000),
+                ..Default::default()
+            };
+            for j in 0..host.min(pbt_msgs::MAX_HOST_JOINTS) {
+                c.q[j] = q.get(j).copied().unwrap_or(0.0);
+                c.qd[j] = qd.get(j).copied().unwrap_or(0.0);
+            }
+            p.publish(&c)?;
+        }
         for (k, publisher) in commands.iter().enumerate() {
             let (jp, jt) = (host + 2 * k, host + 2 * k + 1);
             let mode_request = match (modes.get(k), modes_meas.get(k)) {

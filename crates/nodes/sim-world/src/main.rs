@@ -90,6 +90,19 @@ fn resume(node: &pbt_ipc::Node, ns: &pbt_msgs::Namespace, spec: &mut ArmSpec) ->
         }
     }
     spec.modes = pbt_model::ModeString::new(modes)?;
+    if let Some(h) = pbt_ipc::arm::host_state_subscriber(node, ns, spec)? {
+        let deadline = Instant::now() + Duration::from_millis(100);
+        while Instant::now() < deadline {
+            if let Some(v) = h.latest_value()? {
+                for (o, q) in spec.q0.iter_mut().zip(v.q()) {
+                    *o = *q;
+                }
+                found += 1;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
     Ok(found)
 }
 
@@ -116,6 +129,7 @@ fn run(args: Args) -> Result<()> {
         None => pbt_scene::reference("free")?,
     };
     let mut world = World::new(&spec, &settings, options)?.with_scene(&scene)?;
+    let host_dof = spec.host_dof();
     let names: Vec<String> = scene.objects.iter().map(|o| o.name.clone()).collect();
     let socket = pbt_world_link::socket_path(&pbt_ipc::arm_root(&ns));
     let mut link = WorldServer::bind(&socket, n)?;
@@ -132,7 +146,7 @@ fn run(args: Args) -> Result<()> {
         scene.name,
         names.len(),
         if resumed > 0 {
-            format!(", resumed from {resumed} module state(s)")
+            format!(", resumed from {resumed} measured state(s)")
         } else {
             String::new()
         }
@@ -158,7 +172,12 @@ fn run(args: Args) -> Result<()> {
     node.run_cycle(&opts, |cycle| -> Result<Flow> {
         link.poll(|c| {
             let k = usize::from(c.module);
-            if let Err(e) = world.command_module(k, &c.setpoints, c.clutch) {
+            let done = if k == 0 {
+                world.command_host(&c.setpoints)
+            } else {
+                world.command_module(k, &c.setpoints, c.clutch)
+            };
+            if let Err(e) = done {
                 refused.get_or_insert(e.to_string());
             }
         })?;
@@ -182,6 +201,14 @@ fn run(args: Args) -> Result<()> {
             state.fault_flags = reading.fault_flags | if stopped { fault::CONTACT } else { 0 };
             std::mem::swap(&mut state.motors, &mut reading.motors);
             std::mem::swap(&mut state.fault_text, &mut reading.fault_text);
+            link.send_state(&state)?;
+        }
+        if host_dof > 0 {
+            world.read_host(&mut state.motors);
+            state.module = 0;
+            state.clutch = ClutchState::Released;
+            state.fault_flags = if stopped { fault::CONTACT } else { 0 };
+            state.fault_text.clear();
             link.send_state(&state)?;
         }
         let describe = |c: &pbt_world::WorldContact| match c.other {
