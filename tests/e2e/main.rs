@@ -144,36 +144,18 @@ fn a_task_among_a_scenes_obstacles_reaches_an_object_by_name() {
 
 /// θ of a module as `pbt echo` decodes it from shared memory.
 fn module_theta(ns: &str, module: usize) -> f64 {
-    let out = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
-        .args([
-            "echo",
-            &format!("module/{module}/state"),
-            "--json",
-            "--count",
-            "1",
-            "--timeout",
-            "5",
-            "--namespace",
-            ns,
-        ])
-        .output()
-        .expect("pbt echo");
-    let text = String::from_utf8_lossy(&out.stdout);
-    let line = text
-        .lines()
-        .find(|l| l.contains("theta_rad"))
-        .unwrap_or_else(|| {
-            panic!(
-                "no state from pbt echo: {text} {}",
-                String::from_utf8_lossy(&out.stderr)
-            )
-        });
-    let v = line
-        .split("\"theta_rad\":")
-        .nth(1)
-        .and_then(|r| r.split([',', '}']).next())
-        .and_then(|t| t.trim().parse().ok());
-    v.unwrap_or_else(|| panic!("theta_rad in {line}"))
+    let state = echo_json(ns, &format!("module/{module}/state"));
+    state["theta_rad"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("theta_rad in {state}"))
+}
+
+/// The restarts column of process `name`'s row in the launch summary.
+fn restarts_of<'a>(out: &'a str, name: &str) -> &'a str {
+    out.lines()
+        .find(|r| r.trim_start().starts_with(&format!("{name} ")))
+        .and_then(|r| r.split_whitespace().nth(4))
+        .unwrap_or_else(|| panic!("no summary row for {name}: {out}"))
 }
 
 #[test]
@@ -219,15 +201,7 @@ fn killed_driver_is_restarted_and_the_arm_state_is_continuous() {
     let (code, out) = l.finish();
     // The run ends by --duration inside the 30 s hold: a clean stop, the task not finished.
     assert!(out.contains("task: 1/2 steps"), "{out}");
-    let row = out
-        .lines()
-        .find(|r| r.trim_start().starts_with("driver-2 "))
-        .expect("summary row");
-    assert_eq!(
-        row.split_whitespace().nth(4),
-        Some("1"),
-        "one restart: {row}"
-    );
+    assert_eq!(restarts_of(&out, "driver-2"), "1", "one restart: {out}");
     assert!(out.contains("shared memory: clean"), "{out}");
     assert_eq!(code, 1, "an unfinished task is not a success: {out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
@@ -368,14 +342,10 @@ fn driver_plugin_is_hot_swapped_and_a_broken_one_refused_while_the_arm_runs() {
     }
     let (code, out) = l.finish();
     assert_eq!(code, 0, "{out}");
-    let row = out
-        .lines()
-        .find(|r| r.trim_start().starts_with("driver-1 "))
-        .expect("summary row");
     assert_eq!(
-        row.split_whitespace().nth(4),
-        Some("0"),
-        "no restart: the running plugin kept the arm: {row}"
+        restarts_of(&out, "driver-1"),
+        "0",
+        "no restart: the running plugin kept the arm: {out}"
     );
 }
 
@@ -718,15 +688,7 @@ fn the_drivers_run_in_one_world_and_a_killed_world_resumes_where_the_arm_was() {
     );
     let (code, out) = l.finish();
     assert!(out.contains("task: 1/2 steps"), "{out}");
-    let row = out
-        .lines()
-        .find(|r| r.trim_start().starts_with("world "))
-        .expect("summary row");
-    assert_eq!(
-        row.split_whitespace().nth(4),
-        Some("1"),
-        "one restart: {row}"
-    );
+    assert_eq!(restarts_of(&out, "world"), "1", "one restart: {out}");
     assert!(out.contains("shared memory: clean"), "{out}");
     assert_eq!(code, 1, "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
