@@ -29,6 +29,7 @@ fn scene(count: usize, seed: u64) -> Scene {
             Object {
                 name: format!("o{k}"),
                 shape,
+                mass: None,
             }
         })
         .collect();

@@ -41,6 +41,7 @@ struct RawObject {
     capsule: Option<SegmentSpec>,
     cylinder: Option<SegmentSpec>,
     hull: Option<HullSpec>,
+    mass: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -291,6 +292,7 @@ pub fn parse(text: &str, path: impl AsRef<Path>) -> Result<Scene, ConfigError> {
             return Err(invalid(o.name.span().start, "object.name".into(), reason));
         }
         let label = format!("object \"{name}\"");
+        let mass = o.mass.map(|m| (*m.get_ref(), m.span().start));
         if let Some(b) = &o.aabb {
             if !b.get_ref().0.is_bounded() {
                 let reason = "an obstacle box must be bounded (inf is for regions)".to_string();
@@ -329,9 +331,16 @@ pub fn parse(text: &str, path: impl AsRef<Path>) -> Result<Scene, ConfigError> {
                 return Err(invalid(start, format!("{label}.cylinder"), reason));
             }
         }
+        if let Some((m, at)) = mass {
+            if !(m.is_finite() && m > 0.0) {
+                let reason = format!("must be a positive mass [kg], got {m}");
+                return Err(invalid(at, format!("{label}.mass"), reason));
+            }
+        }
         objects.push(Object {
             name,
             shape: shapes.remove(0),
+            mass: mass.map(|(m, _)| m),
         });
     }
     let mut names = HashSet::new();

@@ -144,13 +144,23 @@ impl Shape {
     }
 }
 
-/// A named obstacle.
+/// A named object: an obstacle, or with a `mass` a movable one a gripper can pick up (the
+/// bottle), which is no obstacle to the arm.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Object {
     /// Name, unique in its scene (e.g. `front wall`).
     pub name: String,
     /// Its solid shape.
     pub shape: Shape,
+    /// Mass `[kg]` of a movable object; `None` for a fixed obstacle.
+    pub mass: Option<f64>,
+}
+
+impl Object {
+    /// True for an object with a mass (a gripper can pick it up; it is no obstacle).
+    pub fn is_movable(&self) -> bool {
+        self.mass.is_some()
+    }
 }
 
 /// A named set of points (a union of closed, possibly unbounded boxes) that workspace

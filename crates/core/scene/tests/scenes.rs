@@ -207,6 +207,12 @@ fn expect_error(text: &str, line: usize, field: &str, phrase: &str) {
 #[test]
 fn errors_name_file_line_and_field() {
     expect_error(
+        "[[object]]\nname = \"b\"\nmass = -0.5\nsphere = { center = [0, 0, 0], radius = 1 }\n",
+        3,
+        "object \"b\".mass",
+        "positive mass",
+    );
+    expect_error(
         "[[object]]\nname = \"w\"\nbox = { lo = [0, 0, 1], hi = [1, 1, 0] }\n",
         3,
         "box",

@@ -1,7 +1,8 @@
 //! The simulated world's physics: every module of an arm coupled on one rigid-body model
 //! (`pbt-dynamics`) in the modes its clutches give, the host arm's joints, each motor's own
 //! model (internal loops, current limit, encoder, thermal model, friction, rotor inertia), the
-//! clutches with their switching time, and contacts with the scene (`pbt-collision`).
+//! clutches with their switching time, contacts with the scene (`pbt-collision`), and a
+//! parallel gripper that picks up the scene's movable objects (their mass then loads the arm).
 //!
 //! Pure: no I/O, no clock. The world process (`pbt-sim-world`) steps one [`World`] at 1 kHz
 //! and serves it to the sim plugins through shared memory; the sim plugin alone steps a
@@ -28,12 +29,14 @@
 #![deny(missing_docs)]
 
 mod error;
+mod gripper;
 mod module;
 mod motor;
 mod settings;
 mod world;
 
 pub use error::WorldError;
+pub use gripper::{rest_height, GripperSpec, GripperState, Movable};
 pub use module::{ClutchRequest, ClutchState, JointDrive, ModuleSim};
 pub use motor::{MotorMode, MotorSim, Reading, Setpoint, MAX_TEMPERATURE_C};
 pub use settings::{MotorSettings, Noise, Settings, WorldLink};

@@ -8,6 +8,7 @@ use pbt_model::{ArmSpec, Mode, ModeString, MotorSpec};
 use pbt_scene::Scene;
 
 use crate::error::WorldError;
+use crate::gripper::{rest_height, GripperSpec, GripperState, Movable};
 use crate::module::{ClutchRequest, ClutchState, ModuleSim};
 use crate::motor::{MotorSim, Reading, Setpoint};
 use crate::settings::{MotorSettings, Settings};
@@ -26,6 +27,8 @@ pub struct WorldOptions {
     pub host_motors: Vec<MotorSpec>,
     /// The host arm's motor model. By default, rotor inertia 0.5 kg·m², friction 2 N·m·s/rad.
     pub host_motor: MotorSettings,
+    /// The gripper on the tool flange; `None`: no gripper. By default, [`GripperSpec::default`].
+    pub gripper: Option<GripperSpec>,
 }
 
 impl Default for WorldOptions {
@@ -40,6 +43,7 @@ impl Default for WorldOptions {
                 friction_nm_s_per_rad: 2.0,
                 ..MotorSettings::default()
             },
+            gripper: Some(GripperSpec::default()),
         }
     }
 }
@@ -124,6 +128,11 @@ pub struct World {
     collision: Option<CollisionModel>,
     contacts: Vec<WorldContact>,
     stopped: bool,
+    arm: pbt_kinematics::Arm,
+    base_payload: f64,
+    gripper: Option<(GripperSpec, GripperState)>,
+    movables: Vec<Movable>,
+    fixed: Vec<pbt_scene::Object>,
     // Scratch of a substep.
     tau: Vec<f64>,
     armature: Vec<f64>,
@@ -199,7 +208,23 @@ impl World {
         let dof = spec.dof();
         let mut q = spec.q0.clone();
         q.resize(dof, 0.0);
+        let gripper = options.gripper.map(|g| {
+            (
+                g,
+                GripperState {
+                    width_m: g.max_width_m,
+                    target_m: g.max_width_m,
+                    force_n: 0.0,
+                    held: None,
+                },
+            )
+        });
         let mut world = Self {
+            arm: pbt_kinematics::Arm::new(spec),
+            base_payload: spec.payload,
+            gripper,
+            movables: Vec::new(),
+            fixed: Vec::new(),
             spec: spec.clone(),
             dynamics: (0..1usize << n).map(|_| None).collect(),
             qd: vec![0.0; dof],
@@ -236,12 +261,105 @@ impl World {
         Ok(world)
     }
 
-    /// Checks contacts against `scene` (and self-contacts) after every step.
+    /// Checks contacts against `scene`'s fixed objects (and self-contacts) after every step;
+    /// its objects with a mass are movable: the gripper can pick them up.
     pub fn with_scene(mut self, scene: &Scene) -> Result<Self, WorldError> {
-        let model = CollisionModel::new(&self.spec, scene, ModelOptions::for_scene(scene))
+        let mut fixed = scene.clone();
+        fixed.objects.retain(|o| !o.is_movable());
+        self.movables = scene.objects.iter().filter_map(Movable::new).collect();
+        let model = CollisionModel::new(&self.spec, &fixed, ModelOptions::for_scene(&fixed))
             .map_err(|e| WorldError::Config(format!("scene {}: {e}", scene.name)))?;
         self.collision = Some(model);
+        self.fixed = fixed.objects;
         Ok(self)
+    }
+
+    /// The scene's movable objects, where they are now.
+    pub fn movables(&self) -> &[Movable] {
+        &self.movables
+    }
+
+    /// The gripper, when the world has one.
+    pub fn gripper(&self) -> Option<&GripperState> {
+        self.gripper.as_ref().map(|(_, s)| s)
+    }
+
+    /// The mass the arm carries at its end now: the config's payload and what the gripper
+    /// holds `[kg]`.
+    pub fn payload_kg(&self) -> f64 {
+        self.spec.payload
+    }
+
+    /// Moves the fingers to `width_m` (clamped to the gripper's range); a width wider than a
+    /// held object releases it.
+    pub fn command_gripper(&mut self, width_m: f64) -> Result<(), WorldError> {
+        let Some((spec, st)) = &mut self.gripper else {
+            return Err(WorldError::Config("the world has no gripper".into()));
+        };
+        if !width_m.is_finite() {
+            return Err(WorldError::Config(format!("gripper width {width_m}")));
+        }
+        if !self.stopped {
+            st.target_m = width_m.clamp(0.0, spec.max_width_m);
+        }
+        Ok(())
+    }
+
+    fn update_gripper(&mut self, dt: f64) -> Result<(), WorldError> {
+        let Some((spec, st)) = &mut self.gripper else {
+            return Ok(());
+        };
+        let modes = ModeString::new(self.modules.iter().map(ModuleSim::mode).collect())
+            .expect("a world has 1 to MAX_UNITS modules");
+        let ee = self.arm.ee(&self.q, &modes)?;
+        let mut payload_changed = false;
+        if let Some(i) = st.held {
+            if st.target_m > st.width_m + 1e-6 {
+                let m = &mut self.movables[i];
+                m.grip = None;
+                let c = m.center();
+                let z = rest_height(&c, m.half_height(), &self.fixed, 0.0);
+                m.offset.z += z - c.z;
+                st.held = None;
+                st.force_n = 0.0;
+                payload_changed = true;
+            } else {
+                let m = &mut self.movables[i];
+                let grip = m.grip.expect("held");
+                let c = m.center() - m.offset;
+                m.offset = ee + grip - c;
+            }
+        }
+        let before = st.width_m;
+        let step = spec.speed_m_s * dt;
+        st.width_m = if let Some(i) = st.held {
+            // The fingers rest on the object.
+            self.movables[i].grasp_width()
+        } else if st.target_m < before {
+            (before - step).max(st.target_m)
+        } else {
+            (before + step).min(st.target_m)
+        };
+        if st.held.is_none() && st.width_m < before {
+            let hit = self.movables.iter().enumerate().find(|(_, m)| {
+                let w = m.grasp_width();
+                (m.center() - ee).norm() <= spec.reach_m && st.width_m <= w && w <= before
+            });
+            if let Some((i, m)) = hit {
+                st.width_m = m.grasp_width();
+                st.held = Some(i);
+                st.force_n = spec.force_n;
+                let grip = m.center() - ee;
+                self.movables[i].grip = Some(grip);
+                payload_changed = true;
+            }
+        }
+        if payload_changed {
+            let held = st.held.map_or(0.0, |i| self.movables[i].mass_kg);
+            self.spec.payload = self.base_payload + held;
+            self.dynamics.iter_mut().for_each(|d| *d = None);
+        }
+        Ok(())
     }
 
     /// The arm.
@@ -438,6 +556,7 @@ impl World {
         for _ in 0..n as u64 {
             self.substep(h)?;
         }
+        self.update_gripper(dt)?;
         self.check_contacts()
     }
 

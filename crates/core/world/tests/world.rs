@@ -364,3 +364,114 @@ fn the_world_accelerates_exactly_as_the_feed_forward_asks() {
     }
     eprintln!("largest q̈ difference {worst:e} rad/s²");
 }
+
+fn grasp_scene(bottle_at: &nalgebra::Vector3<f64>) -> pbt_scene::Scene {
+    let (x, y, z) = (bottle_at.x, bottle_at.y, bottle_at.z);
+    let text = format!(
+        "name = \"grasp\"\n\
+         [[object]]\nname = \"table\"\nbox = {{ lo = [0.2, -0.2, -0.1], hi = [0.7, 0.2, 0.15] }}\n\
+         [[object]]\nname = \"bottle\"\nmass = 0.5\n\
+         cylinder = {{ a = [{x}, {y}, {}], b = [{x}, {y}, {}], radius = 0.03 }}\n",
+        z - 0.06,
+        z + 0.06
+    );
+    pbt_scene::parse(&text, "grasp.toml").unwrap()
+}
+
+#[test]
+fn a_grasp_loads_the_arm_carries_the_bottle_and_a_release_sets_it_on_the_table() {
+    let spec = two_units("BB", [0.0, 1.2, 0.0, 0.0]);
+    let arm = pbt_kinematics::Arm::new(&spec);
+    let ee = arm.ee(&spec.q0, &spec.modes).unwrap();
+    let mut w = world(&spec).with_scene(&grasp_scene(&ee)).unwrap();
+    assert_eq!(w.movables().len(), 1);
+    assert!((w.movables()[0].center() - ee).norm() < 1e-12);
+    w.command_gripper(0.0).unwrap();
+    for _ in 0..3000 {
+        w.step(1e-3).unwrap();
+    }
+    let g = *w.gripper().unwrap();
+    assert_eq!(g.held, Some(0), "{g:?}");
+    assert!(
+        (g.width_m - 0.06).abs() < 1e-12,
+        "the fingers stop on the bottle: {g:?}"
+    );
+    assert!(
+        w.contacts().is_empty(),
+        "the bottle is no obstacle: {:?}",
+        w.contacts()
+    );
+    // Its 0.5 kg is now the arm's: the motors carry g(q) with it, to 1e-6 N·m.
+    let mut loaded = spec.clone();
+    loaded.payload += 0.5;
+    let g_loaded = Dynamics::new(&loaded, &loaded.modes)
+        .unwrap()
+        .gravity_torques(w.q())
+        .unwrap();
+    let g_empty = Dynamics::new(&spec, &spec.modes)
+        .unwrap()
+        .gravity_torques(w.q())
+        .unwrap();
+    let theta1 = joint_torques(&mut w, 1)[1];
+    assert!(
+        (theta1 - g_loaded[1]).abs() < 1e-6,
+        "θ₁ carries {theta1}, g with the bottle {}",
+        g_loaded[1]
+    );
+    assert!((g_loaded[1] - g_empty[1]).abs() > 0.1);
+    assert!((w.payload_kg() - spec.payload - 0.5).abs() < 1e-12);
+    // Bend unit 2: the bottle goes along with the tool, at the grip it was taken with.
+    let grip = w.movables()[0].center() - arm.ee(w.q(), &w.modes()).unwrap();
+    assert!(grip.norm() < 0.03, "taken within reach: {grip:?}");
+    let mut set: Vec<Setpoint> = w
+        .module(2)
+        .unwrap()
+        .motors
+        .iter()
+        .map(|m| m.command)
+        .collect();
+    let r_rev = spec.units[1].r_rev;
+    for &i in &w.module(2).unwrap().bending.clone() {
+        set[i].position_rad = r_rev * 0.8;
+    }
+    w.command_module(2, &set, ClutchRequest::Keep).unwrap();
+    for _ in 0..3000 {
+        w.step(1e-3).unwrap();
+    }
+    let ee_now = arm.ee(w.q(), &w.modes()).unwrap();
+    let c = w.movables()[0].center();
+    assert!(
+        (c - ee_now - grip).norm() < 1e-9,
+        "carried: {c:?} vs the tool {ee_now:?}"
+    );
+    assert!((ee_now - ee).norm() > 0.05, "the tool moved: {ee_now:?}");
+    // Open: it drops onto the table's top (z = 0.15), its bottom resting there.
+    let carried = w.movables()[0].center();
+    w.command_gripper(0.085).unwrap();
+    w.step(1e-3).unwrap();
+    assert_eq!(w.gripper().unwrap().held, None);
+    let c = w.movables()[0].center();
+    assert!(
+        (c.z - 0.06 - 0.15).abs() < 1e-12,
+        "resting on the table: {c:?}"
+    );
+    assert!(
+        (c.x - carried.x).abs() < 1e-6 && (c.y - carried.y).abs() < 1e-6,
+        "{c:?} under {carried:?}"
+    );
+    assert!((w.payload_kg() - spec.payload).abs() < 1e-12);
+}
+
+#[test]
+fn closing_on_nothing_holds_nothing() {
+    let spec = two_units("BB", [0.0, 1.2, 0.0, 0.0]);
+    let away = nalgebra::Vector3::new(0.5, 0.1, 0.2);
+    let mut w = world(&spec).with_scene(&grasp_scene(&away)).unwrap();
+    w.command_gripper(0.0).unwrap();
+    for _ in 0..2000 {
+        w.step(1e-3).unwrap();
+    }
+    let g = *w.gripper().unwrap();
+    assert_eq!((g.held, g.width_m), (None, 0.0), "{g:?}");
+    assert!((w.payload_kg() - spec.payload).abs() < 1e-12);
+}

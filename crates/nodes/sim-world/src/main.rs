@@ -130,7 +130,12 @@ fn run(args: Args) -> Result<()> {
     };
     let mut world = World::new(&spec, &settings, options)?.with_scene(&scene)?;
     let host_dof = spec.host_dof();
-    let names: Vec<String> = scene.objects.iter().map(|o| o.name.clone()).collect();
+    let names: Vec<String> = scene
+        .objects
+        .iter()
+        .filter(|o| !o.is_movable())
+        .map(|o| o.name.clone())
+        .collect();
     let socket = pbt_world_link::socket_path(&pbt_ipc::arm_root(&ns));
     let mut link = WorldServer::bind(&socket, n)?;
     let whole = node.publisher(&ns.world_state())?;
