@@ -730,3 +730,111 @@ fn the_ur5_host_joints_are_planned_executed_on_the_world_and_measured() {
     assert!(out.contains("shared memory: clean"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
+
+#[test]
+fn the_default_demo_grasps_the_bottle_and_a_grasp_on_nothing_fails() {
+    let ns = namespace("grasp");
+    let mut l = Launcher::start(ARM, &["--namespace", &ns, "--rerun", "off"]);
+    let (code, out) = l.finish();
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("task: 5/5 steps"), "{out}");
+    // Counted only because the world reported the bottle between the fingers.
+    assert!(
+        out.contains("task   4/5 holding bottle (0.30 kg) at 60.0 mm"),
+        "{out}"
+    );
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+    let ns = namespace("grasp-air");
+    let task = root().join("tests/e2e/tasks/grasp_nothing.toml");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    );
+    let (code, out) = l.finish();
+    assert_ne!(code, 0, "{out}");
+    assert!(out.contains("task: 1/2 steps"), "{out}");
+    assert!(
+        out.contains("step 2: the gripper closed on nothing"),
+        "{out}"
+    );
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}
+
+/// Gravity torques `pbt torque` computes at `q` with `payload` on the two-module arm (BB).
+fn gravity_with(q: &[f64], payload: f64) -> Vec<f64> {
+    let q = q
+        .iter()
+        .map(|v| v.to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    let out = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
+        .args([
+            "torque", "--config", ARM, "--modes", "BB", "--q", &q, "--json",
+        ])
+        .args(["--payload", &payload.to_string()])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    v["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["gravity_nm"].as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn the_feed_forward_carries_what_the_gripper_holds() {
+    let ns = namespace("payload");
+    let task = root().join("tests/e2e/tasks/grasp_hold.toml");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    );
+    l.wait_for("holding bottle (0.30 kg)");
+    l.wait_for("task   5/5 hold");
+    std::thread::sleep(Duration::from_millis(1500));
+    let g = echo_json(&ns, "gripper/state");
+    assert_eq!(g["holding"], 1, "{g}");
+    let m1 = echo_json(&ns, "module/1/state");
+    let m2 = echo_json(&ns, "module/2/state");
+    let d = echo_json(&ns, "dynamics");
+    let q: Vec<f64> = [&m1, &m2]
+        .iter()
+        .flat_map(|m| {
+            [
+                m["phi_rad"].as_f64().unwrap(),
+                m["theta_rad"].as_f64().unwrap(),
+            ]
+        })
+        .collect();
+    let tau = floats(&d["joint_torque_nm"]);
+    let (with, without) = (gravity_with(&q, 0.3), gravity_with(&q, 0.0));
+    assert!(
+        (with[1] - without[1]).abs() > 0.3,
+        "the bottle matters: {with:?} vs {without:?}"
+    );
+    assert!(
+        (tau[1] - with[1]).abs() < 0.05 && (tau[3] - with[3]).abs() < 0.05,
+        "feed-forward {tau:?} vs g(q) with the bottle {with:?} (without {without:?}) at {q:?}"
+    );
+    let (code, out) = l.finish();
+    assert!(out.contains("task: 5/5 steps"), "{out}");
+    assert_eq!(code, 0, "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}

@@ -296,8 +296,16 @@ enum Phase {
     Waiting {
         until: Instant,
     },
+    Gripper {
+        close: bool,
+        since: Instant,
+        since_ns: u64,
+    },
     Done,
 }
+
+/// How long a gripper step may take before it fails.
+const GRIPPER_TIMEOUT: Duration = Duration::from_secs(3);
 
 /// Runs a task step by step from the launcher's supervision loop.
 pub struct TaskRunner {
@@ -307,6 +315,9 @@ pub struct TaskRunner {
     trajectory: Publisher<pbt_msgs::TrajectorySegment>,
     events_in: Subscriber<Event>,
     events_out: Publisher<Event>,
+    gripper_out: Publisher<pbt_msgs::GripperCommand>,
+    gripper_in: Subscriber<pbt_msgs::GripperState>,
+    gripper: Option<pbt_msgs::GripperState>,
     phase: Phase,
     index: usize,
     report: TaskReport,
@@ -323,6 +334,9 @@ impl TaskRunner {
             trajectory: node.publisher(&ns.trajectory())?,
             events_in: node.subscriber(&ns.events())?,
             events_out: node.publisher(&ns.events())?,
+            gripper_out: node.publisher(&ns.gripper_command())?,
+            gripper_in: node.subscriber(&ns.gripper_state())?,
+            gripper: None,
             spec: spec.clone(),
             task,
             phase: Phase::Next,
@@ -383,8 +397,47 @@ impl TaskRunner {
                 _ => {}
             }
         }
+        if let Ok(Some(g)) = self.gripper_in.latest_value() {
+            self.gripper = Some(g);
+        }
         match &self.phase {
             Phase::Done => {}
+            Phase::Gripper {
+                close,
+                since,
+                since_ns,
+            } => {
+                let (close, since, since_ns) = (*close, *since, *since_ns);
+                // Only a state measured after the command counts.
+                let fresh = self.gripper.filter(|g| g.header.stamp_ns > since_ns);
+                match fresh {
+                    Some(g) if close && g.holding == 1 => {
+                        let _ = writeln!(
+                            out,
+                            "  task   {}/{} holding {} ({:.2} kg) at {:.1} mm",
+                            self.index + 1,
+                            self.task.steps.len(),
+                            g.object.as_str(),
+                            g.held_mass_kg,
+                            g.width_m * 1e3
+                        );
+                        self.step_done(out);
+                    }
+                    Some(g) if close && g.width_m <= 1e-4 => self.fail(format!(
+                        "step {}: the gripper closed on nothing (no movable object within reach of the tool)",
+                        self.index + 1
+                    )),
+                    Some(g) if !close && g.holding == 0 && (g.width_m - g.target_m).abs() < 1e-6 => {
+                        self.step_done(out)
+                    }
+                    _ if since.elapsed() > GRIPPER_TIMEOUT => self.fail(format!(
+                        "step {}: no gripper answered within {} s (the world process simulates it; this launch has no world)",
+                        self.index + 1,
+                        GRIPPER_TIMEOUT.as_secs()
+                    )),
+                    _ => {}
+                }
+            }
             Phase::Waiting { until } => {
                 if Instant::now() >= *until {
                     self.step_done(out);
@@ -431,8 +484,16 @@ impl TaskRunner {
                     ev.code = CODE_GRIPPER;
                     ev.value = i64::from(g == "close");
                     let _ = self.events_out.publish(&ev);
-                    self.phase = Phase::Waiting {
-                        until: Instant::now() + Duration::from_millis(300),
+                    let close = g == "close";
+                    let _ = self.gripper_out.publish(&pbt_msgs::GripperCommand {
+                        // Open as wide as the gripper goes (the world clamps it).
+                        width_m: if close { 0.0 } else { 1.0 },
+                        ..Default::default()
+                    });
+                    self.phase = Phase::Gripper {
+                        close,
+                        since: Instant::now(),
+                        since_ns: pbt_msgs::monotonic_ns(),
                     };
                 } else {
                     match self.request(&step) {

@@ -125,9 +125,9 @@ impl CollisionModel {
             .iter()
             .map(|u| options.radius.unwrap_or(u.radius))
             .collect();
-        let obstacles = scene
-            .objects
-            .iter()
+        // An object with a mass is movable (a gripper picks it up): no obstacle.
+        let fixed = || scene.objects.iter().filter(|o| !o.is_movable());
+        let obstacles = fixed()
             .map(|o| {
                 Obstacle::new(&o.shape).map_err(|e| CollisionError::Object {
                     name: o.name.clone(),
@@ -142,7 +142,7 @@ impl CollisionModel {
             unit_radii,
             bvh: Bvh::new(&boxes),
             obstacles,
-            names: scene.objects.iter().map(|o| o.name.clone()).collect(),
+            names: fixed().map(|o| o.name.clone()).collect(),
         })
     }
 

@@ -10,9 +10,9 @@ use iceoryx2::prelude::{ipc, MessagingPattern, PortFactory as _};
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
 use iceoryx2::service::Service as _;
 use pbt_msgs::{
-    ArmKinematics, DynamicsOutput, Event, Heartbeat, HostCommand, HostState, Message,
-    ModuleCommand, ModuleState, Namespace, PlannerReply, PlannerRequest, Topic, TrajectorySegment,
-    WorldState,
+    ArmKinematics, DynamicsOutput, Event, GripperCommand, GripperState, Heartbeat, HostCommand,
+    HostState, Message, ModuleCommand, ModuleState, Namespace, PlannerReply, PlannerRequest, Topic,
+    TrajectorySegment, WorldState,
 };
 use serde_json::{json, Value};
 
@@ -45,7 +45,9 @@ fn dispatch<V: Visitor>(type_name: &str, v: V) -> Option<V::Output> {
         PlannerReply,
         WorldState,
         HostState,
-        HostCommand
+        HostCommand,
+        GripperCommand,
+        GripperState
     );
     None
 }

@@ -11,7 +11,8 @@
 //! - Per arm: [`ArmKinematics`], [`DynamicsOutput`], [`TrajectorySegment`].
 //! - Planner request-response: [`PlannerRequest`] → [`PlannerReply`].
 //! - Health: [`Heartbeat`], [`Event`].
-//! - The host arm: [`HostState`], [`HostCommand`].
+//! - The host arm: [`HostState`], [`HostCommand`]; the gripper: [`GripperCommand`],
+//!   [`GripperState`].
 //! - The simulated world: [`WorldState`].
 //! - Names: [`Namespace`] builds every service name, [`Topic`] / [`RpcTopic`] bind a name to its
 //!   types.
@@ -36,6 +37,7 @@
 
 mod arm;
 mod driver;
+mod gripper;
 mod health;
 mod host;
 mod message;
@@ -51,6 +53,7 @@ pub use driver::{
     DriverReply, DriverRequest, DRIVER_RPC, REQUEST_RELEASE, REQUEST_RESET, REQUEST_STATUS,
     REQUEST_SWAP,
 };
+pub use gripper::{GripperCommand, GripperState};
 pub use health::{
     jitter_bucket, Event, EventKind, Heartbeat, NodeRunState, RtPolicy, CODE_GRIPPER,
     CODE_TRAJECTORY_DONE, CODE_TRAJECTORY_FAILED, CODE_TRAJECTORY_STARTED, JITTER_BUCKETS,
@@ -111,6 +114,8 @@ layouts! {
     WorldState => 648, 8;
     HostState => 216, 8;
     HostCommand => 128, 8;
+    GripperCommand => 24, 8;
+    GripperState => 128, 8;
 }
 
 /// The layout entry for a type name, `None` for a type this build does not know.

@@ -146,6 +146,16 @@ impl Namespace {
         self.topic("host/command")
     }
 
+    /// `pbt/<arm>/gripper/command`: where the gripper's fingers should go.
+    pub fn gripper_command(&self) -> Topic<crate::GripperCommand> {
+        self.topic("gripper/command")
+    }
+
+    /// `pbt/<arm>/gripper/state`: the gripper as measured.
+    pub fn gripper_state(&self) -> Topic<crate::GripperState> {
+        self.topic("gripper/state")
+    }
+
     /// `pbt/<arm>/world/state`: the world as a whole.
     pub fn world_state(&self) -> Topic<crate::WorldState> {
         self.topic("world/state")

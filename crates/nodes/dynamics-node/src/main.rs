@@ -1,7 +1,7 @@
 //! `pbt-dynamics-node`: on every new arm kinematics sample, publishes the gravity-compensation
 //! and feed-forward joint torques τ = ID(q, q̇, q̈_ref) (q̈_ref from the executor's commanded
 //! velocities), the motor torques and their margins to the peak torque, computed by
-//! `pbt-dynamics`.
+//! `pbt-dynamics`, with what the gripper holds (`gripper/state`) as payload.
 
 use anyhow::Result;
 use clap::Parser;
@@ -38,8 +38,11 @@ struct CommandRate {
 }
 
 fn run(args: Args) -> Result<()> {
-    let (spec, ns) = args.node.load()?;
+    let (mut spec, ns) = args.node.load()?;
+    let base_payload = spec.payload;
     let node = pbt_ipc::Node::new(&ns, "dynamics")?;
+    // What the gripper holds loads the arm: the payload follows the gripper's state.
+    let gripper = node.subscriber(&ns.gripper_state())?;
     let n = spec.n_units();
     let host = spec.host_dof();
     let triggers = vec![node.waking_subscriber(&ns.kinematics())?];
@@ -64,6 +67,13 @@ fn run(args: Args) -> Result<()> {
             }
         }
         arm_state.update_host(host_state.as_ref())?;
+        if let Some(g) = gripper.latest_value()? {
+            let payload = base_payload + g.held_mass_kg.max(0.0);
+            if payload != spec.payload {
+                spec.payload = payload;
+                models.clear();
+            }
+        }
         for (k, c) in commands.iter().enumerate() {
             while let Some(cmd) = c.next()? {
                 let cmd: &ModuleCommand = cmd.value();

@@ -141,7 +141,7 @@ fn run(args: Args) -> Result<()> {
                 .with_context(|| format!("scene `{}`", scene.name))?;
             eprintln!(
                 "pbt-planner-node: planning among the {} obstacle(s) of scene `{}`",
-                scene.objects.len(),
+                model.obstacles().len(),
                 scene.name
             );
             let guesses: Vec<Vec<f64>> = scene.nominals.iter().map(|n| n.q.clone()).collect();

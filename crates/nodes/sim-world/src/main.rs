@@ -139,9 +139,12 @@ fn run(args: Args) -> Result<()> {
     let socket = pbt_world_link::socket_path(&pbt_ipc::arm_root(&ns));
     let mut link = WorldServer::bind(&socket, n)?;
     let whole = node.publisher(&ns.world_state())?;
+    let gripper_in = node.subscriber(&ns.gripper_command())?;
+    let gripper_out = node.publisher(&ns.gripper_state())?;
+    let mut last_object: Option<usize> = None;
     let events = node.publisher(&ns.events())?;
     eprintln!(
-        "pbt-sim-world: {n} module(s){} at {} Hz, contacts against `{}` ({} object(s)){}",
+        "pbt-sim-world: {n} module(s){} at {} Hz, contacts against `{}` ({} obstacle(s), {} movable){}",
         if spec.host.is_some() {
             " on a host arm"
         } else {
@@ -150,6 +153,7 @@ fn run(args: Args) -> Result<()> {
         args.rate,
         scene.name,
         names.len(),
+        scene.objects.len() - names.len(),
         if resumed > 0 {
             format!(", resumed from {resumed} measured state(s)")
         } else {
@@ -188,6 +192,9 @@ fn run(args: Args) -> Result<()> {
         })?;
         if let Some(why) = refused.take() {
             eprintln!("pbt-sim-world: refused a command: {why}");
+        }
+        if let Some(g) = gripper_in.latest_value()? {
+            world.command_gripper(g.width_m)?;
         }
         let slots = last_index.map_or(1, |l| cycle.index.saturating_sub(l).max(1));
         last_index = Some(cycle.index);
@@ -248,6 +255,29 @@ fn run(args: Args) -> Result<()> {
             }
             w.header.stamp_ns = now;
         })?;
+        if let Some(g) = world.gripper() {
+            let g = *g;
+            if g.held.is_some() {
+                last_object = g.held;
+            }
+            let object = last_object.map(|i| &world.movables()[i]);
+            gripper_out.publish_with(|s| {
+                *s = pbt_msgs::GripperState {
+                    width_m: g.width_m,
+                    target_m: g.target_m,
+                    force_n: g.force_n,
+                    held_mass_kg: g.held.map_or(0.0, |i| world.movables()[i].mass_kg),
+                    holding: u8::from(g.held.is_some()),
+                    ..pbt_msgs::GripperState::default()
+                };
+                if let Some(o) = object {
+                    let c = o.center();
+                    s.object_position_m = [c.x, c.y, c.z];
+                    s.object = FixedStr::new(&o.name);
+                }
+                s.header.stamp_ns = now;
+            })?;
+        }
         let touching = !contacts.is_empty();
         if touching && !was_touching {
             let c = contacts[0];
