@@ -462,9 +462,13 @@ fn signal(pid: u32, signal: &str) {
     assert!(ok, "kill {signal} {pid}");
 }
 
-/// The arm config with a `[launch]` table appended, in a fresh file.
+/// The arm config with a `[launch]` table appended, in a fresh file (its scene file named by
+/// its absolute path, since a relative one is relative to the config's folder).
 fn config_with(tag: &str, launch: &str) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(root().join(ARM)).expect("arm config");
+    let scenes = root().join("configs/scenes");
+    let text = std::fs::read_to_string(root().join(ARM))
+        .expect("arm config")
+        .replace("\"scenes/", &format!("\"{}/", scenes.display()));
     let dir = std::env::temp_dir().join(format!("pbt-e2e-{}-{tag}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("arm.toml");

@@ -210,6 +210,10 @@ pub fn simulate(a: &SimulateArgs) -> Result<ExitCode> {
         if a.integrator.is_some() {
             bail!("--integrator is for the rigid bodies alone; --motors steps with the world's semi-implicit Euler substeps");
         }
+        anyhow::ensure!(
+            qd0[..spec.host_dof()].iter().all(|v| *v == 0.0),
+            "--motors starts the host arm's joints at rest: give 0 for their --qd0"
+        );
         let mut world = World::new(&spec, &[Settings::default()], WorldOptions::default())?;
         for k in 1..=spec.n_units() {
             let off = vec![

@@ -430,9 +430,16 @@ impl TaskRunner {
                     Some(g) if !close && g.holding == 0 && (g.width_m - g.target_m).abs() < 1e-6 => {
                         self.step_done(out)
                     }
-                    _ if since.elapsed() > GRIPPER_TIMEOUT => self.fail(format!(
+                    None if since.elapsed() > GRIPPER_TIMEOUT => self.fail(format!(
                         "step {}: no gripper answered within {} s (the world process simulates it; this launch has no world)",
                         self.index + 1,
+                        GRIPPER_TIMEOUT.as_secs()
+                    )),
+                    Some(g) if since.elapsed() > GRIPPER_TIMEOUT => self.fail(format!(
+                        "step {}: the gripper stayed at {:.1} mm, not {:.1} mm, for {} s (a world stopped by a contact ignores commands)",
+                        self.index + 1,
+                        g.width_m * 1e3,
+                        g.target_m * 1e3,
                         GRIPPER_TIMEOUT.as_secs()
                     )),
                     _ => {}

@@ -102,16 +102,51 @@ impl Movable {
 }
 
 /// Where an object released with its centre at `c` comes to rest: on the highest top of the
-/// `fixed` objects under it (whose footprint holds `c`'s x, y and whose top is below its
-/// bottom), else on the plane z = `floor`.
+/// `fixed` objects under it (whose footprint holds `c`'s x, y and whose top is below its centre:
+/// an object set down a little into a table rests on it), else on the plane z = `floor`.
 pub fn rest_height(c: &Vector3<f64>, half_height: f64, fixed: &[Object], floor: f64) -> f64 {
-    let bottom = c.z - half_height;
     let top = fixed
         .iter()
         .map(|o| o.shape.bounding_box())
         .filter(|b| b.lo.x <= c.x && c.x <= b.hi.x && b.lo.y <= c.y && c.y <= b.hi.y)
         .map(|b| b.hi.z)
-        .filter(|z| *z <= bottom + 1e-9)
+        .filter(|z| *z <= c.z)
         .fold(floor, f64::max);
     top + half_height
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table() -> Vec<Object> {
+        let text = "[[object]]\nname = \"table\"\nbox = { lo = [0, 0, 0], hi = [1, 1, 0.5] }\n\
+                    [[object]]\nname = \"shelf\"\nbox = { lo = [0, 0, 0.9], hi = [1, 1, 1.0] }\n";
+        pbt_scene::parse(text, "t.toml").unwrap().objects
+    }
+
+    #[test]
+    fn a_release_rests_on_the_highest_surface_below_the_centre() {
+        let t = table();
+        // Above the table, below the shelf: on the table.
+        assert_eq!(
+            rest_height(&Vector3::new(0.5, 0.5, 0.7), 0.05, &t, 0.0),
+            0.55
+        );
+        // Set down 1 mm into the table: still on it, not on the floor.
+        assert_eq!(
+            rest_height(&Vector3::new(0.5, 0.5, 0.549), 0.05, &t, 0.0),
+            0.55
+        );
+        // Beside it: the floor.
+        assert_eq!(
+            rest_height(&Vector3::new(2.0, 0.5, 0.7), 0.05, &t, 0.0),
+            0.05
+        );
+        // Above the shelf: on the shelf.
+        assert_eq!(
+            rest_height(&Vector3::new(0.5, 0.5, 1.2), 0.05, &t, 0.0),
+            1.05
+        );
+    }
 }

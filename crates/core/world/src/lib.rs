@@ -5,7 +5,7 @@
 //! parallel gripper that picks up the scene's movable objects (their mass then loads the arm).
 //!
 //! Pure: no I/O, no clock. The world process (`pbt-sim-world`) steps one [`World`] at 1 kHz
-//! and serves it to the sim plugins through shared memory; the sim plugin alone steps a
+//! and serves it to the sim plugins over `pbt-world-link`; the sim plugin alone steps a
 //! one-module world (the unit on a fixed base, its load a point mass).
 //!
 //! A substep of length h (default 4 per millisecond): the motors' loops give torques, held over

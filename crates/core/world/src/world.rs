@@ -80,6 +80,28 @@ pub fn host_joint_motors() -> [MotorSpec; 6] {
     ]
 }
 
+/// Refuses setpoints a motor cannot follow (a NaN position would leave the joint limp).
+fn check_setpoints(setpoints: &[Setpoint]) -> Result<(), WorldError> {
+    let bad = setpoints.iter().position(|s| {
+        ![
+            s.position_rad,
+            s.velocity_rad_s,
+            s.torque_nm,
+            s.max_velocity_rad_s,
+            s.max_torque_nm,
+        ]
+        .iter()
+        .all(|x| x.is_finite())
+    });
+    match bad {
+        Some(i) => Err(WorldError::Config(format!(
+            "setpoint of motor {i} is not finite: {:?}",
+            setpoints[i]
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// A contact the world found at the end of a step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WorldContact {
@@ -94,7 +116,8 @@ pub struct WorldContact {
 /// The other side of a [`WorldContact`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Touched {
-    /// A scene object, by its index in the scene's objects.
+    /// A fixed scene object, by its index among the scene's fixed objects (the collision
+    /// model's `object_name` names it).
     Object(usize),
     /// Another piece of the arm.
     Piece(Piece),
@@ -151,8 +174,11 @@ impl World {
         options: WorldOptions,
     ) -> Result<Self, WorldError> {
         let n = spec.n_units();
-        if n == 0 {
-            return Err(WorldError::Config("the arm has no units".into()));
+        if n == 0 || n > pbt_model::MAX_UNITS {
+            return Err(WorldError::Config(format!(
+                "{n} units; a world simulates 1 to {}",
+                pbt_model::MAX_UNITS
+            )));
         }
         if !(1..=1000).contains(&options.substeps_per_ms) {
             return Err(WorldError::Config(format!(
@@ -451,6 +477,7 @@ impl World {
         clutch: ClutchRequest,
     ) -> Result<(), WorldError> {
         let i = self.module_index(k)?;
+        check_setpoints(setpoints)?;
         if self.stopped {
             return Ok(());
         }
@@ -475,6 +502,7 @@ impl World {
                 self.host.len()
             )));
         }
+        check_setpoints(setpoints)?;
         if !self.stopped {
             for (m, s) in self.host.iter_mut().zip(setpoints) {
                 m.command = *s;

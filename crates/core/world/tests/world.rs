@@ -475,3 +475,24 @@ fn closing_on_nothing_holds_nothing() {
     assert_eq!((g.held, g.width_m), (None, 0.0), "{g:?}");
     assert!((w.payload_kg() - spec.payload).abs() < 1e-12);
 }
+
+#[test]
+fn setpoints_a_motor_cannot_follow_are_refused_and_the_arm_keeps_holding() {
+    let spec = two_units("PP", [0.0, 1.0, 0.0, 1.0]);
+    let mut w = world(&spec);
+    let mut set: Vec<Setpoint> = w
+        .module(1)
+        .unwrap()
+        .motors
+        .iter()
+        .map(|m| m.command)
+        .collect();
+    set[0].position_rad = f64::NAN;
+    let e = w.command_module(1, &set, ClutchRequest::Keep).unwrap_err();
+    assert!(e.to_string().contains("motor 0 is not finite"), "{e}");
+    for _ in 0..200 {
+        w.step(1e-3).unwrap();
+    }
+    assert!(w.q()[0].abs() < 1e-6, "φ₁ held: {}", w.q()[0]);
+    assert!(w.command_gripper(f64::INFINITY).is_err());
+}

@@ -7,7 +7,8 @@
 //! Why a socket and not the arm's iceoryx2 services: a plugin is a shared library with its own
 //! copy of every crate it links, and two iceoryx2 instances in one process (the host's and the
 //! plugin's) hand out colliding node and port ids. One datagram of at most
-//! [`codec::MAX_DATAGRAM`] bytes each way per cycle, no thread, no allocation in the loop.
+//! [`codec::MAX_DATAGRAM`] bytes each way per cycle, no thread, no blocking call in the loop
+//! (decoding a state allocates its motor list and text).
 //!
 //! ```
 //! use pbt_world_link::{Command, Datagram, WorldClient, WorldServer};

@@ -16,7 +16,7 @@
 //! reported as faults. RTDE runs at 500 Hz on e-series (125 Hz on CB3), so the driver's rate
 //! comes from the backend. Nothing here talks to a UR controller.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Parser;
 use pbt_ipc::{ArmArgs, CycleOptions, Flow};
 use pbt_model::fault;
@@ -160,9 +160,18 @@ fn run(args: Args) -> Result<()> {
     );
     node.run_cycle(&CycleOptions::new(period), |_cycle| -> Result<Flow> {
         let now = pbt_msgs::monotonic_ns();
-        let step = backend.read(&mut joints).context("read the host joints")?;
         let mut flags = 0;
         let mut text = String::new();
+        // A lost world (or arm) is a fault to report and hold through, not an exit: the link
+        // reconnects when the world comes back.
+        let step = match backend.read(&mut joints) {
+            Ok(step) => step,
+            Err(e) => {
+                flags |= fault::COMM_TIMEOUT;
+                text = format!("{e:#}");
+                None
+            }
+        };
         if let Some(step) = step {
             if step != last_step.0 || last_step.1 == 0 {
                 last_step = (step, now);
@@ -199,12 +208,18 @@ fn run(args: Args) -> Result<()> {
                 let qd: Vec<f64> = (0..n)
                     .map(|j| c.qd[j].clamp(-UR5_MAX_SPEED_RAD_S, UR5_MAX_SPEED_RAD_S))
                     .collect();
-                backend.write(&q, &qd, &torque)?;
+                if let Err(e) = backend.write(&q, &qd, &torque) {
+                    flags |= fault::COMM_TIMEOUT;
+                    text = format!("{e:#}");
+                }
                 false
             }
             _ if measured.len() == n => {
                 let q = hold.get_or_insert_with(|| measured.clone()).clone();
-                backend.write(&q, &zero, &torque)?;
+                if let Err(e) = backend.write(&q, &zero, &torque) {
+                    flags |= fault::COMM_TIMEOUT;
+                    text = format!("{e:#}");
+                }
                 true
             }
             _ => true,

@@ -19,6 +19,9 @@ use pbt_world::{ClutchState, ModuleReading, Settings, Touched, World, WorldOptio
 use pbt_world_link::{State, WorldServer};
 use std::time::{Duration, Instant};
 
+/// Missed slots a step makes up at most.
+const MAX_CATCH_UP: u64 = 50;
+
 #[derive(Parser)]
 #[command(about = "One simulated world for the whole arm, served to the sim plugins")]
 struct Args {
@@ -79,7 +82,7 @@ fn resume(node: &pbt_ipc::Node, ns: &pbt_msgs::Namespace, spec: &mut ArmSpec) ->
             }
             std::thread::sleep(Duration::from_millis(2));
         };
-        if let Some(v) = state {
+        if let Some(v) = state.filter(|v| v.phi_rad.is_finite() && v.theta_rad.is_finite()) {
             let (p, t) = (spec.phi_index(i), spec.theta_index(i));
             spec.q0[p] = v.phi_rad;
             spec.q0[t] = v.theta_rad;
@@ -93,7 +96,10 @@ fn resume(node: &pbt_ipc::Node, ns: &pbt_msgs::Namespace, spec: &mut ArmSpec) ->
     if let Some(h) = pbt_ipc::arm::host_state_subscriber(node, ns, spec)? {
         let deadline = Instant::now() + Duration::from_millis(100);
         while Instant::now() < deadline {
-            if let Some(v) = h.latest_value()? {
+            if let Some(v) = h
+                .latest_value()?
+                .filter(|v| v.q().iter().all(|q| q.is_finite()))
+            {
                 for (o, q) in spec.q0.iter_mut().zip(v.q()) {
                     *o = *q;
                 }
@@ -194,9 +200,13 @@ fn run(args: Args) -> Result<()> {
             eprintln!("pbt-sim-world: refused a command: {why}");
         }
         if let Some(g) = gripper_in.latest_value()? {
-            world.command_gripper(g.width_m)?;
+            if let Err(e) = world.command_gripper(g.width_m) {
+                eprintln!("pbt-sim-world: refused a gripper command: {e}");
+            }
         }
-        let slots = last_index.map_or(1, |l| cycle.index.saturating_sub(l).max(1));
+        // Missed slots are simulated, up to 50 ms at once: after a longer stall the world
+        // goes on from where it was rather than leaping ahead on old setpoints.
+        let slots = last_index.map_or(1, |l| cycle.index.saturating_sub(l).clamp(1, MAX_CATCH_UP));
         last_index = Some(cycle.index);
         world.step(slots as f64 * period.as_secs_f64())?;
         step += 1;
