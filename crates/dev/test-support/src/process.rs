@@ -39,6 +39,46 @@ pub fn shm_files(ns: &str) -> Vec<PathBuf> {
     }
 }
 
+/// Launches of one test binary running at once, at most (`PBT_E2E_LAUNCHES`, default 4): each
+/// launch is 6–8 processes at 1 kHz, two of them SCHED_FIFO, and a dozen at once on 2 cores
+/// starve the test's own signals and the launcher past the timeouts under test.
+fn launch_slots() -> usize {
+    std::env::var("PBT_E2E_LAUNCHES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|n| *n > 0)
+        .unwrap_or(4)
+}
+
+static RUNNING: (std::sync::Mutex<usize>, std::sync::Condvar) =
+    (std::sync::Mutex::new(0), std::sync::Condvar::new());
+
+/// One of the [`launch_slots`], held while a launch runs.
+struct Slot;
+
+impl Slot {
+    fn take() -> Slot {
+        let (m, cv) = &RUNNING;
+        let mut n = m.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        while *n >= launch_slots() {
+            n = cv
+                .wait(n)
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+        }
+        *n += 1;
+        Slot
+    }
+}
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        let (m, cv) = &RUNNING;
+        let mut n = m.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        *n = n.saturating_sub(1);
+        cv.notify_one();
+    }
+}
+
 /// A `pbt launch` whose stdout lines arrive on a channel.
 pub struct Launcher {
     /// The process.
@@ -46,11 +86,14 @@ pub struct Launcher {
     lines: Receiver<String>,
     /// Every line so far.
     pub seen: Vec<String>,
+    // Released when the launch ended (finish) or the test let go of it.
+    _slot: Option<Slot>,
 }
 
 impl Launcher {
     /// Starts `pbt launch CONFIG --no-build ARGS…`.
     pub fn start(config: &str, args: &[&str]) -> Launcher {
+        let slot = Slot::take();
         let mut child = Command::new(bin_dir().join("pbt"))
             .arg("launch")
             .arg(crate::root().join(config))
@@ -79,6 +122,7 @@ impl Launcher {
             child,
             lines: rx,
             seen: Vec::new(),
+            _slot: Some(slot),
         }
     }
 
@@ -125,6 +169,7 @@ impl Launcher {
         while let Ok(l) = self.lines.recv_timeout(Duration::from_millis(300)) {
             self.seen.push(l);
         }
+        self._slot = None;
         (code, self.seen.join("\n"))
     }
 
