@@ -391,18 +391,12 @@ impl Driver for SimDriver {
 }
 
 fn read_remote(r: &mut Remote, time: &CycleTime, out: &mut Feedback) -> Result<(), DriverError> {
+    let before = r.latest.step;
     let fresh = r
         .client
-        .latest()
+        .latest_into(&mut r.latest)
         .map_err(|e| DriverError::timeout(e.to_string()))?;
-    let changed = match fresh {
-        Some(s) => {
-            let newer = s.step != r.latest.step;
-            r.latest = s;
-            newer
-        }
-        None => false,
-    };
+    let changed = fresh && r.latest.step != before;
     if changed || r.changed_ns.is_none() {
         r.changed_ns = Some(time.now_ns);
     }

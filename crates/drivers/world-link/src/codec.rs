@@ -156,6 +156,78 @@ pub fn encode_state(s: &State, buf: &mut Vec<u8>) {
     buf.extend_from_slice(&s.fault_text.as_bytes()[..end]);
 }
 
+/// The state's fields after the header, into `out` (its motor list and text are reused, so a
+/// warm `out` decodes without allocating).
+fn read_state(r: &mut Reader<'_>, n: usize, out: &mut State) -> Result<(), LinkError> {
+    out.step = r.u64()?;
+    out.sim_time_ns = r.u64()?;
+    out.clutch = match r.u8()? {
+        0 => ClutchState::Released,
+        1 => ClutchState::Engaged,
+        2 => ClutchState::Moving {
+            engage: false,
+            left_s: 0.0,
+        },
+        3 => ClutchState::Moving {
+            engage: true,
+            left_s: 0.0,
+        },
+        _ => return Err(LinkError::Malformed("unknown clutch state")),
+    };
+    out.stopped = r.u8()? != 0;
+    r.take(2)?;
+    out.fault_flags = r.u32()?;
+    out.motors.clear();
+    for _ in 0..n {
+        out.motors.push(Reading {
+            position_rad: r.f64()?,
+            velocity_rad_s: r.f64()?,
+            torque_nm: r.f64()?,
+            current_a: f64::from(r.f32()?),
+            temperature_c: f64::from(r.f32()?),
+            fault_flags: r.u32()?,
+            enabled: r.u32()? != 0,
+        });
+    }
+    let len = usize::from(r.u8()?);
+    let text = std::str::from_utf8(r.take(len)?)
+        .map_err(|_| LinkError::Malformed("fault text is not UTF-8"))?;
+    out.fault_text.clear();
+    out.fault_text.push_str(text);
+    if r.at != r.b.len() {
+        return Err(LinkError::Malformed("trailing bytes"));
+    }
+    Ok(())
+}
+
+/// Decodes a state datagram into `out` without allocating once `out` is warm; `Ok(false)` for
+/// another kind of datagram (then `out` is unchanged).
+pub fn decode_state_into(bytes: &[u8], out: &mut State) -> Result<bool, LinkError> {
+    let mut r = Reader { b: bytes, at: 0 };
+    if r.take(2)? != b"PW" {
+        return Err(LinkError::Malformed("not a world-link datagram"));
+    }
+    let version = r.u8()?;
+    if version != VERSION {
+        return Err(LinkError::Version {
+            got: version,
+            want: VERSION,
+        });
+    }
+    if r.u8()? != KIND_STATE {
+        return Ok(false);
+    }
+    let module = u16::from_le_bytes(r.take(2)?.try_into().expect("2 bytes"));
+    let n = usize::from(r.u8()?);
+    r.u8()?;
+    if n > MAX_MOTORS {
+        return Err(LinkError::Malformed("more motors than a module has"));
+    }
+    out.module = module;
+    read_state(&mut r, n, out)?;
+    Ok(true)
+}
+
 struct Reader<'a> {
     b: &'a [u8],
     at: usize,
@@ -253,50 +325,18 @@ pub fn decode(bytes: &[u8]) -> Result<Datagram, LinkError> {
             })
         }
         KIND_STATE => {
-            let step = r.u64()?;
-            let sim_time_ns = r.u64()?;
-            let clutch = match r.u8()? {
-                0 => ClutchState::Released,
-                1 => ClutchState::Engaged,
-                2 => ClutchState::Moving {
-                    engage: false,
-                    left_s: 0.0,
-                },
-                3 => ClutchState::Moving {
-                    engage: true,
-                    left_s: 0.0,
-                },
-                _ => return Err(LinkError::Malformed("unknown clutch state")),
-            };
-            let stopped = r.u8()? != 0;
-            r.take(2)?;
-            let fault_flags = r.u32()?;
-            let mut motors = Vec::with_capacity(n);
-            for _ in 0..n {
-                motors.push(Reading {
-                    position_rad: r.f64()?,
-                    velocity_rad_s: r.f64()?,
-                    torque_nm: r.f64()?,
-                    current_a: f64::from(r.f32()?),
-                    temperature_c: f64::from(r.f32()?),
-                    fault_flags: r.u32()?,
-                    enabled: r.u32()? != 0,
-                });
-            }
-            let len = usize::from(r.u8()?);
-            let text = std::str::from_utf8(r.take(len)?)
-                .map_err(|_| LinkError::Malformed("fault text is not UTF-8"))?
-                .to_string();
-            Datagram::State(State {
+            let mut state = State {
                 module,
-                step,
-                sim_time_ns,
-                clutch,
-                stopped,
-                fault_flags,
-                motors,
-                fault_text: text,
-            })
+                step: 0,
+                sim_time_ns: 0,
+                clutch: ClutchState::Released,
+                stopped: false,
+                fault_flags: 0,
+                motors: Vec::with_capacity(n),
+                fault_text: String::new(),
+            };
+            read_state(&mut r, n, &mut state)?;
+            Datagram::State(state)
         }
         _ => return Err(LinkError::Malformed("unknown datagram kind")),
     };

@@ -7,8 +7,8 @@
 //! Why a socket and not the arm's iceoryx2 services: a plugin is a shared library with its own
 //! copy of every crate it links, and two iceoryx2 instances in one process (the host's and the
 //! plugin's) hand out colliding node and port ids. One datagram of at most
-//! [`codec::MAX_DATAGRAM`] bytes each way per cycle, no thread, no blocking call in the loop
-//! (decoding a state allocates its motor list and text).
+//! [`codec::MAX_DATAGRAM`] bytes each way per cycle, no thread, no blocking call and no
+//! allocation in the loop ([`WorldClient::latest_into`]).
 //!
 //! ```
 //! use pbt_world_link::{Command, Datagram, WorldClient, WorldServer};
@@ -212,15 +212,27 @@ impl WorldClient {
     /// The newest state that arrived since the last call (older ones are dropped), `None` when
     /// nothing arrived.
     pub fn latest(&mut self) -> Result<Option<State>, LinkError> {
-        let mut newest = None;
+        let mut s = State {
+            module: 0,
+            step: 0,
+            sim_time_ns: 0,
+            clutch: pbt_world::ClutchState::Released,
+            stopped: false,
+            fault_flags: 0,
+            motors: Vec::new(),
+            fault_text: String::new(),
+        };
+        Ok(self.latest_into(&mut s)?.then_some(s))
+    }
+
+    /// [`WorldClient::latest`] into `out`, without allocating once `out` is warm: what a
+    /// driver's cycle calls. False when nothing arrived (then `out` is unchanged).
+    pub fn latest_into(&mut self, out: &mut State) -> Result<bool, LinkError> {
+        let mut got = false;
         loop {
             match self.sock.recv(&mut self.rbuf) {
-                Ok(n) => {
-                    if let Datagram::State(s) = decode(&self.rbuf[..n])? {
-                        newest = Some(s);
-                    }
-                }
-                Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(newest),
+                Ok(n) => got |= codec::decode_state_into(&self.rbuf[..n], out)?,
+                Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(got),
                 Err(e) if is_gone(&e) => return Err(LinkError::Gone(e.to_string())),
                 Err(e) => return Err(io("receive")(e)),
             }

@@ -110,3 +110,18 @@ fn damaged_datagrams_are_refused() {
     m[0] = b'X';
     assert!(decode(&m).is_err());
 }
+
+#[test]
+fn a_state_decodes_in_place_like_a_fresh_one() {
+    let mut buf = Vec::new();
+    encode(&Datagram::State(state()), &mut buf);
+    let mut out = state();
+    out.motors.truncate(1);
+    out.fault_text = "old".into();
+    out.step = 0;
+    assert!(pbt_world_link::codec::decode_state_into(&buf, &mut out).unwrap());
+    assert_eq!(out, state());
+    encode(&Datagram::Hello { module: 2 }, &mut buf);
+    assert!(!pbt_world_link::codec::decode_state_into(&buf, &mut out).unwrap());
+    assert_eq!(out, state(), "another kind leaves it as it was");
+}
