@@ -480,7 +480,7 @@ fn config_with(tag: &str, launch: &str) -> std::path::PathBuf {
 fn a_hung_process_gets_sigterm_first_then_sigkill_and_is_restarted() {
     let ns = namespace("hung");
     // A grace long enough that a loaded machine still stops the resumed driver in order.
-    let cfg = config_with("hung", "stop_grace_s = 15.0");
+    let cfg = config_with("hung", "stop_grace_s = 6.0");
     let mut l = Launcher::start(
         cfg.to_str().unwrap(),
         &[
