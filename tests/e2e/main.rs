@@ -465,14 +465,21 @@ fn signal(pid: u32, signal: &str) {
 /// The arm config with a `[launch]` table appended, in a fresh file (its scene file named by
 /// its absolute path, since a relative one is relative to the config's folder).
 fn config_with(tag: &str, launch: &str) -> std::path::PathBuf {
-    let scenes = root().join("configs/scenes");
+    let configs = root().join("configs");
     let text = std::fs::read_to_string(root().join(ARM))
         .expect("arm config")
-        .replace("\"scenes/", &format!("\"{}/", scenes.display()));
+        .replace("\"scenes/", &format!("\"{}/scenes/", configs.display()))
+        .replace("\"tasks/", &format!("\"{}/tasks/", configs.display()));
     let dir = std::env::temp_dir().join(format!("pbt-e2e-{}-{tag}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("arm.toml");
-    std::fs::write(&path, format!("{text}\n[launch]\n{launch}\n")).unwrap();
+    // The arm config has a `[launch]` table already: the test's lines go into it.
+    let text = if text.contains("\n[launch]\n") {
+        text.replacen("\n[launch]\n", &format!("\n[launch]\n{launch}\n"), 1)
+    } else {
+        format!("{text}\n[launch]\n{launch}\n")
+    };
+    std::fs::write(&path, text).unwrap();
     path
 }
 
@@ -736,15 +743,56 @@ fn the_ur5_host_joints_are_planned_executed_on_the_world_and_measured() {
 }
 
 #[test]
-fn the_default_demo_grasps_the_bottle_and_a_grasp_on_nothing_fails() {
+fn the_default_demo_grasps_places_and_folds_and_a_grasp_on_nothing_or_a_place_in_the_air_fails() {
     let ns = namespace("grasp");
     let mut l = Launcher::start(ARM, &["--namespace", &ns, "--rerun", "off"]);
     let (code, out) = l.finish();
     assert_eq!(code, 0, "{out}");
-    assert!(out.contains("task: 5/5 steps"), "{out}");
-    // Counted only because the world reported the bottle between the fingers.
+    // The config's `[launch] task`: configs/tasks/two_module_demo.toml.
+    assert!(out.contains("task: 7/7 steps"), "{out}");
+    assert!(out.contains("task   3/7 bend over the screen"), "{out}");
+    // Counted only because the world reported the bottle between the fingers, then resting on
+    // the side table (its top is at z = 0.258) within 10 mm of the place.
     assert!(
-        out.contains("task   4/5 holding bottle (0.30 kg) at 60.0 mm"),
+        out.contains("task   4/7 holding bottle (0.30 kg) at 60.0 mm"),
+        "{out}"
+    );
+    let rest = out
+        .lines()
+        .find_map(|l| l.split("task   6/7 bottle rests at (").nth(1))
+        .unwrap_or_else(|| panic!("no rest line: {out}"));
+    let xyz: Vec<f64> = rest
+        .split(')')
+        .next()
+        .unwrap()
+        .split(", ")
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let off = ((xyz[0] - 0.0).powi(2) + (xyz[1] + 0.33).powi(2) + (xyz[2] - 0.258).powi(2)).sqrt();
+    assert!(off < 0.01, "{xyz:?}: {out}");
+    assert!(out.contains("task   7/7 fold back into the box"), "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+    let ns = namespace("place-air");
+    let task = root().join("tests/e2e/tasks/place_in_air.toml");
+    let mut l = Launcher::start(
+        ARM,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    );
+    let (code, out) = l.finish();
+    assert_ne!(code, 0, "{out}");
+    assert!(out.contains("task: 4/5 steps"), "{out}");
+    // Nothing under it there: it fell to the floor, 258 mm below the place.
+    assert!(
+        out.contains(
+            "step 5: bottle came to rest at (-0.330, 0.000, 0.000), 258 mm from the place"
+        ),
         "{out}"
     );
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));

@@ -17,7 +17,8 @@ pub struct LaunchArgs {
     /// Stop after this many seconds (by default, when the task is done).
     #[arg(long, value_parser = pbt_ipc::args::seconds, allow_hyphen_values = true)]
     pub duration: Option<Duration>,
-    /// Task file (`[[step]]` tables). By default, the paper's demonstration.
+    /// Task file (`[[step]]` tables). By default, the config's `[launch] task`, else the
+    /// paper's demonstration.
     #[arg(long)]
     pub task: Option<PathBuf>,
     /// Work among this scene (a reference name or a scene file) instead of the config's or the
@@ -148,7 +149,10 @@ pub fn launch(a: &LaunchArgs) -> Result<ExitCode> {
     } else {
         Some(match &a.task {
             Some(path) => Task::load(path, launch.spec())?,
-            None => Task::demo(launch.spec()),
+            None => match &launch.config().task {
+                Some(path) => Task::load(path, launch.spec())?,
+                None => Task::demo(launch.spec()),
+            },
         })
     };
     let record = match launch.config().rerun {

@@ -130,6 +130,9 @@ pub struct LaunchConfig {
     /// Time the arm has after a trajectory ends to come within the goal tolerance before the
     /// step fails `[s]`. By default, 3 s.
     pub settle_timeout_s: f64,
+    /// The task `pbt launch` runs without `--task` (a task file, relative to the arm config's
+    /// directory). By default, the built-in demonstration ([`crate::task::Task::demo`]).
+    pub task: Option<PathBuf>,
 }
 
 impl Default for LaunchConfig {
@@ -155,6 +158,7 @@ impl Default for LaunchConfig {
             connect_url: None,
             goal_tolerance_rad: 0.02,
             settle_timeout_s: 3.0,
+            task: None,
         }
     }
 }
@@ -168,7 +172,10 @@ struct File {
 impl LaunchConfig {
     /// The `[launch]` table of the arm config text (defaults when absent), errors with line.
     pub fn parse(text: &str, path: &Path) -> Result<Self, pbt_model::ConfigError> {
-        let c = pbt_model::parse_as::<File>(text, path)?.launch;
+        let mut c = pbt_model::parse_as::<File>(text, path)?.launch;
+        if let Some(t) = &c.task {
+            c.task = Some(path.parent().unwrap_or(Path::new(".")).join(t));
+        }
         let bad = |field: &str, reason: String| pbt_model::ConfigError::Invalid {
             path: path.to_path_buf(),
             line: None,
@@ -232,6 +239,16 @@ mod tests {
         assert_eq!(c.processes, [ProcessKind::Drivers]);
         assert_eq!(c.restart.policy, RestartPolicy::Never);
         assert_eq!(c.restart.max_restarts, 5);
+    }
+
+    #[test]
+    fn the_default_task_is_found_beside_the_config() {
+        let c = LaunchConfig::parse(
+            "units = []\n[launch]\ntask = \"tasks/demo.toml\"\n",
+            Path::new("/arms/configs/a.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.task, Some(PathBuf::from("/arms/configs/tasks/demo.toml")));
     }
 
     #[test]

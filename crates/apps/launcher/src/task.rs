@@ -39,6 +39,11 @@ pub struct Step {
     /// `close` or `open`.
     #[serde(default)]
     pub gripper: Option<String>,
+    /// Put what the gripper holds down with its bottom centre at this point `[m]` (world
+    /// frame; `z` is the surface it stands on): move there, open, and check that the world
+    /// shows it resting within [`PLACE_TOLERANCE_M`] of the point.
+    #[serde(default)]
+    pub place: Option<[f64; 3]>,
     /// Pause `[s]`.
     #[serde(default)]
     pub wait: Option<f64>,
@@ -67,6 +72,12 @@ pub struct Task {
     /// The steps in order (object targets already turned into points).
     pub steps: Vec<Step>,
 }
+
+/// How far a placed object may rest from its place step's point `[m]`.
+pub const PLACE_TOLERANCE_M: f64 = 0.01;
+
+/// How far above its surface a placed object is let go `[m]` (it then drops onto it).
+pub const PLACE_DROP_M: f64 = 0.005;
 
 /// Default height of the tool over an object target's top `[m]`.
 pub const ABOVE_OBJECT_M: f64 = 0.05;
@@ -152,13 +163,19 @@ impl Task {
                 s.switch.is_some(),
                 s.gripper.is_some(),
                 s.wait.is_some(),
+                s.place.is_some(),
             ];
             if kinds.iter().filter(|k| **k).count() != 1 {
                 return Err((
                     i,
                     "joint",
-                    "a step has exactly one of joint, target, switch, gripper, wait".into(),
+                    "a step has exactly one of joint, target, switch, gripper, place, wait".into(),
                 ));
+            }
+            if let Some(p) = s.place {
+                if !p.iter().all(|x| x.is_finite()) {
+                    return Err((i, "place", format!("{p:?}: must be finite")));
+                }
             }
             if let Some(w) = s.wait {
                 pbt_ipc::args::checked_seconds(w).map_err(|why| (i, "wait", why))?;
@@ -238,6 +255,7 @@ impl Task {
             modes: None,
             switch: None,
             gripper: None,
+            place: None,
             wait: None,
         };
         Task {
@@ -292,12 +310,21 @@ enum Phase {
         id: u64,
         since: Instant,
         timeout: Duration,
+        /// A place step: where the object goes once the tool is there.
+        place: Option<[f64; 3]>,
     },
     Waiting {
         until: Instant,
     },
     Gripper {
         close: bool,
+        since: Instant,
+        since_ns: u64,
+        place: Option<[f64; 3]>,
+    },
+    /// A place step's object let go: waiting for the world to show where it rests.
+    Placed {
+        at: [f64; 3],
         since: Instant,
         since_ns: u64,
     },
@@ -318,6 +345,8 @@ pub struct TaskRunner {
     gripper_out: Publisher<pbt_msgs::GripperCommand>,
     gripper_in: Subscriber<pbt_msgs::GripperState>,
     gripper: Option<pbt_msgs::GripperState>,
+    world_in: Subscriber<pbt_msgs::WorldState>,
+    world: Option<Box<pbt_msgs::WorldState>>,
     phase: Phase,
     index: usize,
     report: TaskReport,
@@ -337,6 +366,8 @@ impl TaskRunner {
             gripper_out: node.publisher(&ns.gripper_command())?,
             gripper_in: node.subscriber(&ns.gripper_state())?,
             gripper: None,
+            world_in: node.subscriber(&ns.world_state())?,
+            world: None,
             spec: spec.clone(),
             task,
             phase: Phase::Next,
@@ -400,14 +431,74 @@ impl TaskRunner {
         if let Ok(Some(g)) = self.gripper_in.latest_value() {
             self.gripper = Some(g);
         }
+        if let Ok(Some(w)) = self.world_in.latest_value() {
+            self.world = Some(Box::new(w));
+        }
         match &self.phase {
             Phase::Done => {}
+            Phase::Placed {
+                at,
+                since,
+                since_ns,
+            } => {
+                let (at, since, since_ns) = (*at, *since, *since_ns);
+                let fresh = self
+                    .world
+                    .as_deref()
+                    .filter(|w| w.header.stamp_ns > since_ns);
+                let object = self
+                    .gripper
+                    .map(|g| g.object.as_str().to_string())
+                    .unwrap_or_default();
+                match fresh.and_then(|w| w.object(&object)) {
+                    Some(o) if o.held == 0 => {
+                        let rest = [o.center_m[0], o.center_m[1], o.bottom_z()];
+                        let off = (0..3)
+                            .map(|i| (rest[i] - at[i]).powi(2))
+                            .sum::<f64>()
+                            .sqrt();
+                        if off <= PLACE_TOLERANCE_M {
+                            let _ = writeln!(
+                                out,
+                                "  task   {}/{} {object} rests at ({:.3}, {:.3}, {:.3}), {:.1} mm from the place",
+                                self.index + 1,
+                                self.task.steps.len(),
+                                rest[0],
+                                rest[1],
+                                rest[2],
+                                off * 1e3
+                            );
+                            self.step_done(out);
+                        } else {
+                            self.fail(format!(
+                                "step {}: {object} came to rest at ({:.3}, {:.3}, {:.3}), {:.0} mm from the place ({:.3}, {:.3}, {:.3}; tolerance {:.0} mm): no surface under it there?",
+                                self.index + 1,
+                                rest[0],
+                                rest[1],
+                                rest[2],
+                                off * 1e3,
+                                at[0],
+                                at[1],
+                                at[2],
+                                PLACE_TOLERANCE_M * 1e3
+                            ));
+                        }
+                    }
+                    _ if since.elapsed() > GRIPPER_TIMEOUT => self.fail(format!(
+                        "step {}: the world did not show {object:?} let go within {} s",
+                        self.index + 1,
+                        GRIPPER_TIMEOUT.as_secs()
+                    )),
+                    _ => {}
+                }
+            }
             Phase::Gripper {
                 close,
                 since,
                 since_ns,
+                place,
             } => {
-                let (close, since, since_ns) = (*close, *since, *since_ns);
+                let (close, since, since_ns, place) = (*close, *since, *since_ns, *place);
                 // Only a state measured after the command counts.
                 let fresh = self.gripper.filter(|g| g.header.stamp_ns > since_ns);
                 match fresh {
@@ -428,7 +519,16 @@ impl TaskRunner {
                         self.index + 1
                     )),
                     Some(g) if !close && g.holding == 0 && (g.width_m - g.target_m).abs() < 1e-6 => {
-                        self.step_done(out)
+                        match place {
+                            Some(at) => {
+                                self.phase = Phase::Placed {
+                                    at,
+                                    since: Instant::now(),
+                                    since_ns: pbt_msgs::monotonic_ns(),
+                                }
+                            }
+                            None => self.step_done(out),
+                        }
                     }
                     None if since.elapsed() > GRIPPER_TIMEOUT => self.fail(format!(
                         "step {}: no gripper answered within {} s (the world process simulates it; this launch has no world)",
@@ -450,10 +550,18 @@ impl TaskRunner {
                     self.step_done(out);
                 }
             }
-            Phase::Executing { id, since, timeout } => {
-                let (id, since, timeout) = (*id, *since, *timeout);
+            Phase::Executing {
+                id,
+                since,
+                timeout,
+                place,
+            } => {
+                let (id, since, timeout, place) = (*id, *since, *timeout, *place);
                 match done_id {
-                    Some((d, Ok(()))) if d == id => self.step_done(out),
+                    Some((d, Ok(()))) if d == id => match place {
+                        Some(at) => self.gripper_step(false, Some(at)),
+                        None => self.step_done(out),
+                    },
                     Some((d, Err(why))) if d == id => {
                         self.fail(format!("step {}: {why}", self.index + 1))
                     }
@@ -487,22 +595,25 @@ impl TaskRunner {
                             + pbt_ipc::args::checked_seconds(w).unwrap_or_default(),
                     };
                 } else if let Some(g) = &step.gripper {
-                    let mut ev = Event::new(EventKind::Info, "task", &format!("gripper {g}"));
-                    ev.code = CODE_GRIPPER;
-                    ev.value = i64::from(g == "close");
-                    let _ = self.events_out.publish(&ev);
-                    let close = g == "close";
-                    let _ = self.gripper_out.publish(&pbt_msgs::GripperCommand {
-                        // Open as wide as the gripper goes (the world clamps it).
-                        width_m: if close { 0.0 } else { 1.0 },
-                        ..Default::default()
-                    });
-                    self.phase = Phase::Gripper {
-                        close,
-                        since: Instant::now(),
-                        since_ns: pbt_msgs::monotonic_ns(),
-                    };
+                    self.gripper_step(g == "close", None);
                 } else {
+                    let (step, place) = match step.place {
+                        Some(at) => match self.place_target(at) {
+                            Ok(tool) => (
+                                Step {
+                                    target: Some(Target::Point(tool)),
+                                    place: None,
+                                    ..step
+                                },
+                                Some(at),
+                            ),
+                            Err(why) => {
+                                self.fail(format!("{name}: {why}"));
+                                return;
+                            }
+                        },
+                        None => (step, None),
+                    };
                     match self.request(&step) {
                         Ok((id, dur)) => {
                             self.phase = Phase::Executing {
@@ -510,6 +621,7 @@ impl TaskRunner {
                                 since: Instant::now(),
                                 timeout: pbt_ipc::args::checked_seconds(dur * 3.0 + 10.0)
                                     .unwrap_or(Duration::from_secs(1_000_000)),
+                                place,
                             };
                         }
                         Err(why) => self.fail(format!("{name}: {why}")),
@@ -517,6 +629,58 @@ impl TaskRunner {
                 }
             }
         }
+    }
+
+    /// Commands the gripper closed or open and waits for its state to show it.
+    fn gripper_step(&mut self, close: bool, place: Option<[f64; 3]>) {
+        let what = if close { "close" } else { "open" };
+        let mut ev = Event::new(EventKind::Info, "task", &format!("gripper {what}"));
+        ev.code = CODE_GRIPPER;
+        ev.value = i64::from(close);
+        let _ = self.events_out.publish(&ev);
+        let _ = self.gripper_out.publish(&pbt_msgs::GripperCommand {
+            // Open as wide as the gripper goes (the world clamps it).
+            width_m: if close { 0.0 } else { 1.0 },
+            ..Default::default()
+        });
+        self.phase = Phase::Gripper {
+            close,
+            since: Instant::now(),
+            since_ns: pbt_msgs::monotonic_ns(),
+            place,
+        };
+    }
+
+    /// Where the tool goes for the held object's bottom centre to be [`PLACE_DROP_M`] over
+    /// `at`: the object keeps its offset from the tool, as the world measures it now.
+    fn place_target(&self, at: [f64; 3]) -> Result<[f64; 3], String> {
+        let g = self
+            .gripper
+            .filter(|g| g.holding == 1)
+            .ok_or("the gripper holds nothing to place")?;
+        let name = g.object.as_str();
+        let w = self
+            .world
+            .as_deref()
+            .ok_or("no world state: placing needs the simulated world")?;
+        let o = w
+            .object(name)
+            .ok_or_else(|| format!("the world does not show the held object {name:?}"))?;
+        let modes = ModeString::from_bits(w.modes, usize::from(w.n_units))
+            .map_err(|e| pbt_ipc::error_chain(&e))?;
+        let ee = pbt_kinematics::Arm::new(&self.spec)
+            .ee(w.q(), &modes)
+            .map_err(|e| pbt_ipc::error_chain(&e))?;
+        let d = [
+            o.center_m[0] - ee.x,
+            o.center_m[1] - ee.y,
+            o.center_m[2] - ee.z,
+        ];
+        Ok([
+            at[0] - d[0],
+            at[1] - d[1],
+            at[2] + o.half_height_m + PLACE_DROP_M - d[2],
+        ])
     }
 
     fn step_done(&mut self, out: &mut dyn std::io::Write) {

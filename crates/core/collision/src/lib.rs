@@ -33,6 +33,7 @@ mod error;
 mod ik;
 mod model;
 mod obstacle;
+mod touch;
 
 pub use capsules::{ArmCapsule, Piece, PieceKind, ScissorModel};
 pub use error::CollisionError;
@@ -42,3 +43,4 @@ pub use model::{
     UR5_LINK_RADII,
 };
 pub use obstacle::Obstacle;
+pub use touch::Touch;

@@ -5,6 +5,7 @@ use crate::capsules::{ArmCapsule, Layout, Piece, ScissorModel};
 use crate::distance::segment_segment_sq;
 use crate::error::CollisionError;
 use crate::obstacle::Obstacle;
+use crate::touch::Touch;
 use pbt_kinematics::{Arm, KinematicsError, NamedFrame};
 use pbt_model::{ArmSpec, ModeString};
 use pbt_scene::{Aabb, Scene};
@@ -263,6 +264,33 @@ impl<'m> Checker<'m> {
             }
         }
         None
+    }
+
+    /// Every capsule–obstacle pair that touches at `q`, with depth, point and normal (into
+    /// `out`, cleared first): what a contact force needs. Self-contacts are not included.
+    pub fn touches_all(
+        &mut self,
+        q: &[f64],
+        modes: &ModeString,
+        out: &mut Vec<Touch>,
+    ) -> Result<(), KinematicsError> {
+        out.clear();
+        self.capsules(q, modes)?;
+        let m = self.model;
+        for (k, c) in self.capsules.iter().enumerate() {
+            let reach = capsule_box(c, c.radius);
+            m.bvh.walk(
+                |b| overlap(b, &reach),
+                |i| {
+                    if m.obstacles[i].touches(&c.a, &c.b, c.radius) {
+                        out.extend(crate::touch::touch(c, k, &m.obstacles[i], i));
+                    }
+                    false
+                },
+                |i| *m.obstacles[i].bounds(),
+            );
+        }
+        Ok(())
     }
 
     /// The closest capsule–obstacle pair with its signed gap; `None` for a scene without objects.

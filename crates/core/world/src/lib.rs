@@ -39,7 +39,7 @@ pub use error::WorldError;
 pub use gripper::{rest_height, GripperSpec, GripperState, Movable};
 pub use module::{ClutchRequest, ClutchState, JointDrive, ModuleSim};
 pub use motor::{MotorMode, MotorSim, Reading, Setpoint, MAX_TEMPERATURE_C};
-pub use settings::{MotorSettings, Noise, Settings, WorldLink};
+pub use settings::{ContactKind, ContactSettings, MotorSettings, Noise, Settings, WorldLink};
 pub use world::{
     host_joint_motors, ContactResponse, ModuleReading, Touched, World, WorldContact, WorldOptions,
 };

@@ -60,6 +60,62 @@ pub enum WorldLink {
     Required,
 }
 
+/// What a contact does, by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ContactKind {
+    /// Stop the arm where it touched.
+    #[default]
+    Stop,
+    /// Report only.
+    Report,
+    /// A spring-damper push out of the obstacle.
+    Penalty,
+}
+
+/// What the world does at a contact (`contact = { response = "penalty" }`; the world is one,
+/// so the first module's table decides).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContactSettings {
+    /// `stop` (default), `report` or `penalty`.
+    pub response: ContactKind,
+    /// The penalty's spring `[N/m]`. By default, 50 000.
+    pub stiffness_n_per_m: f64,
+    /// The penalty's damper `[N·s/m]`. By default, 500.
+    pub damping_n_s_per_m: f64,
+}
+
+impl Default for ContactSettings {
+    fn default() -> Self {
+        Self {
+            response: ContactKind::Stop,
+            stiffness_n_per_m: 50_000.0,
+            damping_n_s_per_m: 500.0,
+        }
+    }
+}
+
+impl ContactSettings {
+    /// The response these settings ask for; refuses a negative or non-finite gain.
+    pub fn response(&self) -> Result<crate::ContactResponse, crate::WorldError> {
+        let (k, c) = (self.stiffness_n_per_m, self.damping_n_s_per_m);
+        if !(k.is_finite() && k >= 0.0 && c.is_finite() && c >= 0.0) {
+            return Err(crate::WorldError::Config(format!(
+                "contact: stiffness {k} N/m and damping {c} N·s/m must be finite and ≥ 0"
+            )));
+        }
+        Ok(match self.response {
+            ContactKind::Stop => crate::ContactResponse::Stop,
+            ContactKind::Report => crate::ContactResponse::Report,
+            ContactKind::Penalty => crate::ContactResponse::Penalty {
+                stiffness_n_per_m: k,
+                damping_n_s_per_m: c,
+            },
+        })
+    }
+}
+
 /// The whole table.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -81,6 +137,8 @@ pub struct Settings {
     pub clutch_tolerance_rad: f64,
     /// Viscous friction of the θ joint `[N·m·s/rad]`. By default, 0.5.
     pub joint_friction_nm_s_per_rad: f64,
+    /// What a contact does (the world process reads the first module's).
+    pub contact: ContactSettings,
 }
 
 impl Default for Settings {
@@ -94,6 +152,7 @@ impl Default for Settings {
             clutch_time_s: 0.05,
             clutch_tolerance_rad: pbt_model::CLUTCH_TOLERANCE_RAD,
             joint_friction_nm_s_per_rad: 0.5,
+            contact: ContactSettings::default(),
         }
     }
 }

@@ -1,8 +1,8 @@
 //! The world: every module coupled on one rigid-body model in its current modes, the host
 //! arm's joints, the motors and clutches, stepped with a fixed step.
 
-use nalgebra::DMatrix;
-use pbt_collision::{CollisionModel, ModelOptions, Piece};
+use nalgebra::{DMatrix, Vector3};
+use pbt_collision::{CollisionModel, ModelOptions, Piece, Touch};
 use pbt_dynamics::Dynamics;
 use pbt_model::{ArmSpec, Mode, ModeString, MotorSpec};
 use pbt_scene::Scene;
@@ -49,13 +49,34 @@ impl Default for WorldOptions {
 }
 
 /// What the world does when the arm touches an obstacle or itself.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum ContactResponse {
     /// Report it and stop the arm where it is: every motor holds the pose of the contact.
     #[default]
     Stop,
     /// Report it only.
     Report,
+    /// Push back: every piece in an obstacle feels a spring-damper force along the obstacle's
+    /// normal at its deepest point, `F = max(0, k·depth − c·v_n)`, mapped to joint torques
+    /// through that point's Jacobian (self-contacts are reported only).
+    Penalty {
+        /// Spring `k` `[N/m]`. The force is held over a step, so `k·dt²/m` must stay well
+        /// below 4 for the lightest piece (50 000 N/m at 1 ms is safe for these arms).
+        stiffness_n_per_m: f64,
+        /// Damper `c` on the normal velocity `[N·s/m]`.
+        damping_n_s_per_m: f64,
+    },
+}
+
+impl ContactResponse {
+    /// The penalty response with the defaults that suit these arms at a 1 ms step:
+    /// k = 50 000 N/m, c = 500 N·s/m.
+    pub fn penalty() -> Self {
+        Self::Penalty {
+            stiffness_n_per_m: 50_000.0,
+            damping_n_s_per_m: 500.0,
+        }
+    }
 }
 
 /// The UR5's joint drives as motors: peak torques 150 N·m (base, shoulder, elbow) and 28 N·m
@@ -111,6 +132,10 @@ pub struct WorldContact {
     pub other: Touched,
     /// How far the capsules overlap `[m]` (≥ 0).
     pub depth: f64,
+    /// The point of the piece deepest in the other side, world `[m]`.
+    pub point: Vector3<f64>,
+    /// The push on the arm there `[N]` (zero unless the response is a penalty).
+    pub force: Vector3<f64>,
 }
 
 /// The other side of a [`WorldContact`].
@@ -150,6 +175,8 @@ pub struct World {
     time_s: f64,
     collision: Option<CollisionModel>,
     contacts: Vec<WorldContact>,
+    touches: Vec<Touch>,
+    contact_tau: Vec<f64>,
     stopped: bool,
     arm: pbt_kinematics::Arm,
     base_payload: f64,
@@ -262,6 +289,8 @@ impl World {
             time_s: 0.0,
             collision: None,
             contacts: Vec::new(),
+            touches: Vec::new(),
+            contact_tau: vec![0.0; dof],
             stopped: false,
             tau: vec![0.0; dof],
             armature: vec![0.0; dof],
@@ -607,8 +636,13 @@ impl World {
             self.locked[p] = false;
             self.locked[t] = d.theta_locked;
         }
-        for (t, e) in self.tau.iter_mut().zip(&self.external) {
-            *t += e;
+        for ((t, e), c) in self
+            .tau
+            .iter_mut()
+            .zip(&self.external)
+            .zip(&self.contact_tau)
+        {
+            *t += e + c;
         }
         self.dynamics_now()?;
         let slot = usize::from(self.modes().to_bits());
@@ -678,27 +712,70 @@ impl World {
 
     fn check_contacts(&mut self) -> Result<(), WorldError> {
         self.contacts.clear();
+        self.contact_tau.fill(0.0);
         let Some(model) = &self.collision else {
             return Ok(());
         };
         let modes = self.modes();
         let mut checker = model.checker();
-        if let Some(c) = checker.clearance(&self.q, &modes)? {
-            if c.distance <= 0.0 {
-                self.contacts.push(WorldContact {
-                    piece: c.piece,
-                    other: Touched::Object(c.object),
-                    depth: -c.distance,
-                });
-            }
+        checker.touches_all(&self.q, &modes, &mut self.touches)?;
+        for t in &self.touches {
+            self.contacts.push(WorldContact {
+                piece: t.piece,
+                other: Touched::Object(t.object),
+                depth: t.depth,
+                point: t.point,
+                force: Vector3::zeros(),
+            });
         }
         if let Some(c) = checker.self_clearance(&self.q, &modes)? {
             if c.distance <= 0.0 {
+                let caps = checker.capsules(&self.q, &modes)?;
+                let find = |p: Piece| caps.iter().find(|k| k.piece == p);
+                let point = match (find(c.a), find(c.b)) {
+                    (Some(a), Some(b)) => midpoint_between(a.a, a.b, b.a, b.b),
+                    _ => Vector3::zeros(),
+                };
                 self.contacts.push(WorldContact {
                     piece: c.a,
                     other: Touched::Piece(c.b),
                     depth: -c.distance,
+                    point,
+                    force: Vector3::zeros(),
                 });
+            }
+        }
+        if let ContactResponse::Penalty {
+            stiffness_n_per_m: k,
+            damping_n_s_per_m: damping,
+        } = self.options.contact
+        {
+            let n = self.q.len();
+            let mut shifted = self.q.clone();
+            for (ti, t) in self.touches.iter().enumerate() {
+                // The Jacobian of the touching point (carried by its piece), by differences.
+                let axis = |caps: &[pbt_collision::ArmCapsule]| {
+                    let c = &caps[t.capsule];
+                    c.a + (c.b - c.a) * t.along
+                };
+                let p0 = axis(checker.capsules(&self.q, &modes)?);
+                let eps = 1e-7;
+                let mut jac = [Vector3::zeros(); pbt_model::MAX_UNITS * 2 + 6];
+                for j in 0..n {
+                    shifted[j] = self.q[j] + eps;
+                    jac[j] = (axis(checker.capsules(&shifted, &modes)?) - p0) / eps;
+                    shifted[j] = self.q[j];
+                }
+                let v_n: f64 = (0..n).map(|j| jac[j].dot(&t.normal) * self.qd[j]).sum();
+                let push = (k * t.depth - damping * v_n).max(0.0);
+                let force = t.normal * push;
+                for ((tau, locked), col) in self.contact_tau.iter_mut().zip(&self.locked).zip(&jac)
+                {
+                    if !locked {
+                        *tau += col.dot(&force);
+                    }
+                }
+                self.contacts[ti].force = force;
             }
         }
         if !self.contacts.is_empty()
@@ -717,4 +794,35 @@ impl World {
         }
         Ok(())
     }
+}
+
+/// The midpoint of the closest points of segments `a0 → a1` and `b0 → b1` (where two touching
+/// pieces meet), by a golden-section search over the first (the distance to a segment is convex
+/// along a line).
+fn midpoint_between(
+    a0: Vector3<f64>,
+    a1: Vector3<f64>,
+    b0: Vector3<f64>,
+    b1: Vector3<f64>,
+) -> Vector3<f64> {
+    let at = |s: f64| a0 + (a1 - a0) * s;
+    let d = |s: f64| pbt_collision::distance::point_segment_sq(&at(s), &b0, &b1);
+    let g = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    for _ in 0..48 {
+        let (x1, x2) = (hi - g * (hi - lo), lo + g * (hi - lo));
+        if d(x1) <= d(x2) {
+            hi = x2;
+        } else {
+            lo = x1;
+        }
+    }
+    let p = at(0.5 * (lo + hi));
+    let ab = b1 - b0;
+    let s = if ab.norm_squared() > 0.0 {
+        ((p - b0).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p + (b0 + ab * s)) * 0.5
 }

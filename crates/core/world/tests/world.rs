@@ -281,6 +281,112 @@ fn bending_into_the_wall_is_a_contact_and_stops_the_arm() {
     }
 }
 
+#[test]
+fn with_a_penalty_response_the_wall_pushes_back_and_the_arm_rests_against_it() {
+    let mut scene = pbt_scene::reference("table").unwrap();
+    scene.objects.retain(|o| o.name != "shelf");
+    let wall = scene
+        .objects
+        .iter()
+        .position(|o| o.name == "front wall")
+        .unwrap();
+    let spec = two_units("BB", [0.0, 0.0, 0.0, 0.0]);
+    let (k, c) = (50_000.0, 500.0);
+    let options = WorldOptions {
+        contact: pbt_world::ContactResponse::Penalty {
+            stiffness_n_per_m: k,
+            damping_n_s_per_m: c,
+        },
+        ..WorldOptions::default()
+    };
+    let mut w = World::new(&spec, &[Settings::default()], options)
+        .unwrap()
+        .with_scene(&scene)
+        .unwrap();
+    let hold: Vec<Setpoint> = w
+        .module(1)
+        .unwrap()
+        .motors
+        .iter()
+        .map(|m| m.command)
+        .collect();
+    let mut set = hold.clone();
+    let r_rev = spec.units[0].r_rev;
+    for &i in &w.module(1).unwrap().bending.clone() {
+        set[i].position_rad = r_rev * 1.5;
+        set[i].max_velocity_rad_s = r_rev * 1.0;
+    }
+    w.command_module(1, &set, ClutchRequest::Keep).unwrap();
+    for _ in 0..4000 {
+        w.step(1e-3).unwrap();
+    }
+    assert!(!w.stopped(), "a penalty contact does not stop the arm");
+    let touch = *w
+        .contacts()
+        .iter()
+        .filter(|c| c.other == Touched::Object(wall))
+        .max_by(|a, b| a.depth.total_cmp(&b.depth))
+        .expect("resting against the wall");
+    assert!(
+        touch.depth > 0.0 && touch.depth < 0.01,
+        "a few mm in: {touch:?}"
+    );
+    assert!(w.q()[1] < 1.45, "held back by the wall: θ₁ = {}", w.q()[1]);
+    assert!(
+        w.qd().iter().all(|v| v.abs() < 1e-3),
+        "at rest: {:?}",
+        w.qd()
+    );
+    // At rest the push is the spring's alone, along the wall's normal.
+    let f = touch.force;
+    assert!(f.norm() > 1.0, "{touch:?}");
+    let n = f.normalize();
+    assert!(
+        (f.norm() - k * touch.depth).abs() < 0.02 * f.norm() + c * 1e-3,
+        "|F| = {} vs k·depth = {}",
+        f.norm(),
+        k * touch.depth
+    );
+    assert!(
+        n.x < -0.5 && n.y.abs() < 1e-6,
+        "the front wall pushes back towards the base: {n:?}"
+    );
+    // Statics with the Jacobian column of the bending joint from the kinematics (y_mid ×
+    // (p − o_mid)): motor torque + contact torque = g(q) on θ₁, summed over every touch.
+    let frames = pbt_kinematics::Arm::new(&spec)
+        .frames(w.q(), &spec.modes)
+        .unwrap();
+    let mid = frames
+        .iter()
+        .find(|f| f.unit == 1 && f.name == pbt_kinematics::FrameName::Mid)
+        .unwrap()
+        .pose;
+    let axis = mid.r.column(1).into_owned();
+    let contact_theta1: f64 = w
+        .contacts()
+        .iter()
+        .filter(|c| matches!(c.other, Touched::Object(_)))
+        .map(|c| axis.cross(&(c.point - mid.p)).dot(&c.force))
+        .sum();
+    let g = Dynamics::new(&spec, &spec.modes)
+        .unwrap()
+        .gravity_torques(w.q())
+        .unwrap();
+    let motor = joint_torques(&mut w, 1)[1];
+    assert!(
+        (motor + contact_theta1 - g[1]).abs() < 0.02 * g[1].abs().max(1.0),
+        "θ₁: motor {motor} + contact {contact_theta1} vs g {}",
+        g[1]
+    );
+    // Taken back, the arm leaves the wall.
+    w.command_module(1, &hold, ClutchRequest::Keep).unwrap();
+    for _ in 0..3000 {
+        w.step(1e-3).unwrap();
+    }
+    assert!(w.contacts().is_empty(), "{:?}", w.contacts());
+    assert!(w.q()[1].abs() < 0.02, "back upright: {}", w.q()[1]);
+}
+
 /// The feed-forward a controller computes with `pbt-dynamics` (τ = ID(q, q̇, q̈) plus the
 /// rotors' k²J q̈), sent as motor torques through the drives, makes the world accelerate by
 /// exactly that q̈: the world's physics and the dynamics process's model agree.

@@ -71,7 +71,7 @@ pub use plan::{
 };
 pub use qos::{Delivery, Qos, RpcQos};
 pub use text::FixedStr;
-pub use world::{ContactReport, WorldState, MAX_CONTACTS};
+pub use world::{ContactReport, ObjectPose, WorldState, MAX_CONTACTS, MAX_OBJECTS};
 
 /// Most PBT units per arm (from `pbt-model`).
 pub const MAX_UNITS: usize = pbt_model::MAX_UNITS;
@@ -111,7 +111,7 @@ layouts! {
     PlannerReply => 35792, 8;
     Heartbeat => 304, 8;
     Event => 152, 8;
-    WorldState => 648, 8;
+    WorldState => 1512, 8;
     HostState => 216, 8;
     HostCommand => 128, 8;
     GripperCommand => 24, 8;

@@ -12,8 +12,8 @@ use clap::Parser;
 use pbt_ipc::{ArmArgs, CycleOptions, Flow};
 use pbt_model::{fault, ArmSpec};
 use pbt_msgs::{
-    ContactReport, Event, EventKind, FixedStr, WorldState, MAX_CONTACTS, MAX_JOINTS,
-    SEVERITY_CRITICAL,
+    ContactReport, Event, EventKind, FixedStr, ObjectPose, WorldState, MAX_CONTACTS, MAX_JOINTS,
+    MAX_OBJECTS, SEVERITY_CRITICAL,
 };
 use pbt_world::{ClutchState, ModuleReading, Settings, Touched, World, WorldOptions};
 use pbt_world_link::{State, WorldServer};
@@ -128,6 +128,10 @@ fn run(args: Args) -> Result<()> {
     let options = WorldOptions {
         substeps_per_ms: first.substeps,
         seed: first.seed,
+        contact: first
+            .contact
+            .response()
+            .context("module 1: driver.config of the sim plugin")?,
         ..WorldOptions::default()
     };
     let scene = match args.scene.as_ref().or(spec.scene.as_ref()) {
@@ -150,7 +154,7 @@ fn run(args: Args) -> Result<()> {
     let mut last_object: Option<usize> = None;
     let events = node.publisher(&ns.events())?;
     eprintln!(
-        "pbt-sim-world: {n} module(s){} at {} Hz, contacts against `{}` ({} obstacle(s), {} movable){}",
+        "pbt-sim-world: {n} module(s){} at {} Hz, contacts against `{}` ({} obstacle(s), {} movable; response {:?}){}",
         if spec.host.is_some() {
             " on a host arm"
         } else {
@@ -160,6 +164,7 @@ fn run(args: Args) -> Result<()> {
         scene.name,
         names.len(),
         scene.objects.len() - names.len(),
+        first.contact.response,
         if resumed > 0 {
             format!(", resumed from {resumed} measured state(s)")
         } else {
@@ -260,9 +265,23 @@ fn run(args: Args) -> Result<()> {
             for (o, c) in w.contacts.iter_mut().zip(contacts) {
                 *o = ContactReport {
                     depth_m: c.depth,
+                    point_m: [c.point.x, c.point.y, c.point.z],
                     pair: FixedStr::new(&describe(c)),
                 };
             }
+            let held = world.gripper().and_then(|g| g.held);
+            for (i, (o, m)) in w.objects.iter_mut().zip(world.movables()).enumerate() {
+                let c = m.center();
+                *o = ObjectPose {
+                    center_m: [c.x, c.y, c.z],
+                    offset_m: [m.offset.x, m.offset.y, m.offset.z],
+                    half_height_m: m.half_height(),
+                    held: u8::from(held == Some(i)),
+                    name: FixedStr::new(&m.name),
+                    ..ObjectPose::default()
+                };
+            }
+            w.n_objects = world.movables().len().min(MAX_OBJECTS) as u8;
             w.header.stamp_ns = now;
         })?;
         if let Some(g) = world.gripper() {
