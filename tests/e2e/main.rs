@@ -745,9 +745,36 @@ fn the_ur5_host_joints_are_planned_executed_on_the_world_and_measured() {
 #[test]
 fn the_default_demo_grasps_places_and_folds_and_a_grasp_on_nothing_or_a_place_in_the_air_fails() {
     let ns = namespace("grasp");
-    let mut l = Launcher::start(ARM, &["--namespace", &ns, "--rerun", "off"]);
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("run.rrd");
+    let mut l = Launcher::start(
+        ARM,
+        &["--namespace", &ns, "--record", rrd.to_str().unwrap()],
+    );
     let (code, out) = l.finish();
     assert_eq!(code, 0, "{out}");
+    // The recording shows the bottle where the world put it: on the side table, moved by
+    // (0, −0.33) − (0.33045, 0) in x, y and not in z (it stands on a surface as high as the table).
+    let expect = dir.join("expect.json");
+    std::fs::write(
+        &expect,
+        r#"{"world_last": {"bottle": [-0.33045, -0.33, 0.0]}, "straight": false, "expect_contact": false}"#,
+    )
+    .unwrap();
+    let check = std::process::Command::new(pbt_test_support::python())
+        .arg(root().join("crates/nodes/logger/tests/check_world_rrd.py"))
+        .arg(&rrd)
+        .arg(&expect)
+        .output()
+        .expect("python3 with rerun-sdk");
+    assert!(
+        check.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&check.stdout),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
     // The config's `[launch] task`: configs/tasks/two_module_demo.toml.
     assert!(out.contains("task: 7/7 steps"), "{out}");
     assert!(out.contains("task   3/7 bend over the screen"), "{out}");

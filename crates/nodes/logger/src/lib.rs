@@ -27,5 +27,6 @@ pub mod run;
 pub mod scene;
 pub mod sink;
 pub mod stats;
+pub mod world;
 
 pub use error::{LogError, SinkError, SubscribeError};

@@ -14,7 +14,7 @@ use pbt_ipc::{Node, ReceiveError, SeqStatus, Subscriber};
 use crate::error::SubscribeError;
 use pbt_msgs::{
     ArmKinematics, DynamicsOutput, Event, Heartbeat, Message, ModuleCommand, ModuleState,
-    Namespace, TrajectorySegment,
+    Namespace, TrajectorySegment, WorldState,
 };
 
 /// Which topic a sample came from.
@@ -34,6 +34,8 @@ pub enum Source {
     Events,
     /// `trajectory` (segments the executor is given).
     Trajectory,
+    /// `world/state` (the simulated world, latest value: the newest of each poll).
+    World,
 }
 
 impl Source {
@@ -47,6 +49,7 @@ impl Source {
             Source::Heartbeat => "heartbeat".into(),
             Source::Events => "events".into(),
             Source::Trajectory => "trajectory".into(),
+            Source::World => "world/state".into(),
         }
     }
 
@@ -59,6 +62,7 @@ impl Source {
             Source::Heartbeat => 4,
             Source::Events => 5,
             Source::Trajectory => 6,
+            Source::World => 7,
         }
     }
 }
@@ -84,6 +88,8 @@ pub enum Sample {
     Event(Box<Event>, SeqStatus),
     /// A segment of a planned trajectory.
     Trajectory(Box<TrajectorySegment>, SeqStatus),
+    /// The simulated world after a step.
+    World(Box<WorldState>, SeqStatus),
 }
 
 impl Sample {
@@ -97,6 +103,7 @@ impl Sample {
             Sample::Heartbeat(..) => Source::Heartbeat,
             Sample::Event(..) => Source::Events,
             Sample::Trajectory(..) => Source::Trajectory,
+            Sample::World(..) => Source::World,
         }
     }
 
@@ -110,12 +117,13 @@ impl Sample {
             Sample::Heartbeat(h, _) => h.header(),
             Sample::Event(e, _) => e.header(),
             Sample::Trajectory(t, _) => t.header(),
+            Sample::World(w, _) => w.header(),
         }
     }
 }
 
-/// Kinds of topic in [`Counters`] (state, command, kinematics, dynamics, heartbeat, events).
-pub const KINDS: [&str; 7] = [
+/// Kinds of topic in [`Counters`].
+pub const KINDS: [&str; 8] = [
     "state",
     "command",
     "kinematics",
@@ -123,15 +131,16 @@ pub const KINDS: [&str; 7] = [
     "heartbeat",
     "events",
     "trajectory",
+    "world",
 ];
 
 /// Counters shared between the receiving thread and the writer.
 #[derive(Debug, Default)]
 pub struct Counters {
     /// Samples taken from iceoryx2, per kind of topic.
-    pub received: [AtomicU64; 7],
+    pub received: [AtomicU64; 8],
     /// Samples dropped because the queue to the writer was full, per kind.
-    pub dropped: [AtomicU64; 7],
+    pub dropped: [AtomicU64; 8],
     /// Samples the writer has taken from the queue.
     pub dequeued: AtomicU64,
     /// Polls of all subscribers.
@@ -168,6 +177,7 @@ pub struct Receiver {
     heartbeat: Subscriber<Heartbeat>,
     events: Subscriber<Event>,
     trajectory: Subscriber<TrajectorySegment>,
+    world: Subscriber<WorldState>,
     counters: Arc<Counters>,
     disconnected: bool,
 }
@@ -203,6 +213,7 @@ impl Receiver {
             heartbeat: node.subscriber(&ns.heartbeat())?,
             events: node.subscriber(&ns.events())?,
             trajectory: node.subscriber(&ns.trajectory())?,
+            world: node.subscriber(&ns.world_state())?,
             counters,
             disconnected: false,
         })
@@ -210,7 +221,7 @@ impl Receiver {
 
     /// Topics subscribed to.
     pub fn topics(&self) -> usize {
-        2 * self.states.len() + 5
+        2 * self.states.len() + 6
     }
 
     /// True once the writer went away (the queue's receiving end was dropped).
@@ -268,6 +279,13 @@ impl Receiver {
             &mut self.disconnected,
             |v, st| Sample::Trajectory(Box::new(*v), st),
         )?;
+        n += drain(
+            &mut self.world,
+            tx,
+            &self.counters,
+            &mut self.disconnected,
+            |v, st| Sample::World(Box::new(*v), st),
+        )?;
         self.counters.polls.fetch_add(1, Ordering::Relaxed);
         Ok(n)
     }
@@ -317,6 +335,7 @@ pub fn topic_names(ns: &Namespace, modules: usize) -> Vec<String> {
         ns.heartbeat().name().to_string(),
         ns.events().name().to_string(),
         ns.trajectory().name().to_string(),
+        ns.world_state().name().to_string(),
     ] {
         v.push(t);
     }

@@ -232,9 +232,9 @@ impl NodeSeries {
 #[derive(Debug, Clone, Default)]
 pub struct RecorderStats {
     /// Samples ingested per kind of topic (`receiver::KINDS` order).
-    pub ingested: [u64; 7],
+    pub ingested: [u64; 8],
     /// Samples that never arrived (gaps in the sequence numbers) per kind.
-    pub missed: [u64; 7],
+    pub missed: [u64; 8],
     /// Publisher restarts seen (a sequence starting over, a new publisher after the first).
     pub restarts: u64,
     /// Lag from a sample's stamp to the writer taking it `[ns]`.
@@ -292,9 +292,10 @@ pub struct Recorder {
     tick: i64,
     interval_lag: Histogram,
     oldest_unflushed_ns: Option<u64>,
-    last_log_ns: [u64; 7],
+    last_log_ns: [u64; 8],
     suppressed: u64,
     seen: BTreeSet<Source>,
+    world: crate::world::WorldView,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -401,9 +402,10 @@ impl Recorder {
             tick: 0,
             interval_lag: Histogram::default(),
             oldest_unflushed_ns: None,
-            last_log_ns: [0; 7],
+            last_log_ns: [0; 8],
             suppressed: 0,
             seen: BTreeSet::new(),
+            world: crate::world::WorldView::default(),
             spec: spec.clone(),
             rec,
         })
@@ -451,6 +453,7 @@ impl Recorder {
             rows.insert(entity::module(i + 1, "clutch"), m.clutch.rows());
         }
         rows.insert(entity::EVENTS.to_string(), self.events.rows());
+        rows.insert("world".to_string(), self.world.rows());
         rows
     }
 
@@ -501,6 +504,10 @@ impl Recorder {
                 if let Some(path) = self.planned.add(&seg) {
                     self.geometry.log_planned_path(&self.rec, t, path)?;
                 }
+            }
+            Sample::World(w, _) => {
+                // Latest value: the logger takes the newest of each poll, so gaps are expected.
+                self.world.log(&self.rec, t, &w)?;
             }
             Sample::Event(e, st) => {
                 if let SeqStatus::Gap { missed } = st {
@@ -949,5 +956,6 @@ fn kind_index(s: Source) -> usize {
         Source::Heartbeat => 4,
         Source::Events => 5,
         Source::Trajectory => 6,
+        Source::World => 7,
     }
 }

@@ -37,10 +37,21 @@ fn f3(v: &Vector3<f64>) -> [f32; 3] {
     [v.x as f32, v.y as f32, v.z as f32]
 }
 
-/// Logs every object of `scene` once, static.
+/// Orange, opaque: what the gripper can pick up.
+fn orange() -> rerun::Color {
+    rerun::Color::from_unmultiplied_rgba(245, 130, 48, 255)
+}
+
+/// Logs every object of `scene` once, static: obstacles under `world/scene/<object>`, movable
+/// objects (those with a mass) under [`crate::world::object`], where the world's state moves
+/// them.
 pub fn log_scene(rec: &RecordingStream, scene: &Scene) -> Result<(), LogError> {
     for o in &scene.objects {
-        let path = format!("world/scene/{}", entity_name(&o.name));
+        let (path, colour) = if o.is_movable() {
+            (format!("{}/shape", crate::world::object(&o.name)), orange())
+        } else {
+            (format!("world/scene/{}", entity_name(&o.name)), grey())
+        };
         let label = [o.name.clone()];
         let r = match &o.shape {
             Shape::Box(b) => rec.log_static(
@@ -49,7 +60,7 @@ pub fn log_scene(rec: &RecordingStream, scene: &Scene) -> Result<(), LogError> {
                     [f3(&((b.lo + b.hi) * 0.5))],
                     [f3(&((b.hi - b.lo) * 0.5))],
                 )
-                .with_colors([grey()])
+                .with_colors([colour])
                 .with_fill_mode(rerun::FillMode::Solid)
                 .with_labels(label),
             ),
@@ -64,7 +75,7 @@ pub fn log_scene(rec: &RecordingStream, scene: &Scene) -> Result<(), LogError> {
                     .with_quaternions([rerun::Quaternion::from_xyzw([
                         c.x as f32, c.y as f32, c.z as f32, c.w as f32,
                     ])])
-                    .with_colors([grey()])
+                    .with_colors([colour])
                     .with_fill_mode(rerun::FillMode::Solid)
                     .with_labels(label),
                 )
@@ -72,7 +83,7 @@ pub fn log_scene(rec: &RecordingStream, scene: &Scene) -> Result<(), LogError> {
             Shape::Sphere { center, radius } => rec.log_static(
                 path.as_str(),
                 &rerun::Ellipsoids3D::from_centers_and_radii([f3(center)], [*radius as f32])
-                    .with_colors([grey()])
+                    .with_colors([colour])
                     .with_fill_mode(rerun::FillMode::Solid)
                     .with_labels(label),
             ),
@@ -84,7 +95,7 @@ pub fn log_scene(rec: &RecordingStream, scene: &Scene) -> Result<(), LogError> {
                 )
                 .with_translations([f3(a)])
                 .with_quaternions([z_to(&(b - a))])
-                .with_colors([grey()])
+                .with_colors([colour])
                 .with_labels(label),
             ),
             Shape::Cylinder { a, b, radius } => rec.log_static(
@@ -95,7 +106,7 @@ pub fn log_scene(rec: &RecordingStream, scene: &Scene) -> Result<(), LogError> {
                 )
                 .with_centers([f3(&((a + b) * 0.5))])
                 .with_quaternions([z_to(&(b - a))])
-                .with_colors([grey()])
+                .with_colors([colour])
                 .with_fill_mode(rerun::FillMode::Solid)
                 .with_labels(label),
             ),
@@ -105,7 +116,7 @@ pub fn log_scene(rec: &RecordingStream, scene: &Scene) -> Result<(), LogError> {
                 rec.log_static(
                     format!("{path}/points").as_str(),
                     &rerun::Points3D::new(points.iter().map(|p| f3(&p.coords)))
-                        .with_colors([grey()])
+                        .with_colors([colour])
                         .with_radii([0.004]),
                 )
                 .and_then(|_| {
@@ -115,7 +126,7 @@ pub fn log_scene(rec: &RecordingStream, scene: &Scene) -> Result<(), LogError> {
                             [f3(&((b.lo + b.hi) * 0.5))],
                             [f3(&((b.hi - b.lo) * 0.5))],
                         )
-                        .with_colors([grey()])
+                        .with_colors([colour])
                         .with_labels(label),
                     )
                 })

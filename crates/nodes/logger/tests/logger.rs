@@ -251,6 +251,19 @@ fn record_until(
     extra: &[&str],
     stop: &str,
 ) -> Recorded {
+    record_replaying(tag, config_name, seconds, rate, extra, stop, &[])
+}
+
+/// [`record_until`] with `replay_extra` arguments for the replay.
+fn record_replaying(
+    tag: &str,
+    config_name: &str,
+    seconds: f64,
+    rate: f64,
+    extra: &[&str],
+    stop: &str,
+    replay_extra: &[&str],
+) -> Recorded {
     let (ns, dir) = unique(tag);
     let rrd = dir.join("run.rrd");
     let published = dir.join("published.json");
@@ -268,21 +281,21 @@ fn record_until(
     args.extend_from_slice(extra);
     let mut logger = Proc::start(LOGGER, &args);
     logger.wait_for("ready", Duration::from_secs(60));
-    let replay = Proc::start(
-        REPLAY,
-        &[
-            "--config",
-            cfg,
-            "--namespace",
-            &ns,
-            "--seconds",
-            &seconds.to_string(),
-            "--rate",
-            &rate.to_string(),
-            "--published",
-            published.to_str().unwrap(),
-        ],
-    );
+    let (seconds, rate) = (seconds.to_string(), rate.to_string());
+    let mut replay_args = vec![
+        "--config",
+        cfg,
+        "--namespace",
+        &ns,
+        "--seconds",
+        &seconds,
+        "--rate",
+        &rate,
+        "--published",
+        published.to_str().unwrap(),
+    ];
+    replay_args.extend_from_slice(replay_extra);
+    let replay = Proc::start(REPLAY, &replay_args);
     let (code, _) = replay.finish(Duration::from_secs(120));
     assert_eq!(code, 0, "replay failed");
     logger.signal(stop);
@@ -326,6 +339,48 @@ fn replayed_two_module_run_is_recorded_and_reads_back() {
         s["file_bytes"].as_u64(),
         Some(std::fs::metadata(&r.rrd).unwrap().len())
     );
+    let _ = std::fs::remove_dir_all(&r.dir);
+}
+
+/// With the simulated world's state on the bus, the recording shows the scene's movable objects
+/// where the world moves them and the contacts it reports (read back by the rerun SDK).
+#[test]
+fn the_worlds_objects_move_and_its_contacts_are_drawn() {
+    let r = record_replaying(
+        "world",
+        "two_module_arm.toml",
+        2.0,
+        1000.0,
+        &[],
+        "INT",
+        &["--world"],
+    );
+    let published: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&r.published).unwrap()).unwrap();
+    assert!(published["world"].as_u64().unwrap() >= 150, "{published}");
+    assert!(
+        published["contact_samples"].as_u64().unwrap() >= 15,
+        "{published}"
+    );
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/check_world_rrd.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .args([&r.rrd, &r.published])
+        .output()
+        .expect("python3 with rerun-sdk[datafusion]==0.36.3");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "check_world_rrd.py failed:\n{text}");
+    assert!(
+        text.contains("unit 2 upper link ↔ screen (2.0 mm)"),
+        "{text}"
+    );
+    assert_eq!(r.summary["summary"]["dropped"], 0, "{}", r.summary);
+    let left = shm_left(&r.ns);
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
     let _ = std::fs::remove_dir_all(&r.dir);
 }
 

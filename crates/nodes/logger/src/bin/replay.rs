@@ -24,9 +24,10 @@ use pbt_ipc::{CycleOptions, Flow, Node, Publisher};
 use pbt_kinematics::{Arm, FrameName};
 use pbt_model::{ArmSpec, Mode, ModeString};
 use pbt_msgs::{
-    fault, frame_index, ArmKinematics, Clutch, Control, DynamicsOutput, Event, EventKind,
-    ModuleCommand, ModuleState, MotorState, Pose, UnitFrame, MAX_FRAMES, MAX_JOINTS, MAX_MOTORS,
-    MAX_UNITS, MODE_BENDING, MODE_PRISMATIC,
+    fault, frame_index, ArmKinematics, Clutch, ContactReport, Control, DynamicsOutput, Event,
+    EventKind, FixedStr, ModuleCommand, ModuleState, MotorState, ObjectPose, Pose, UnitFrame,
+    WorldState, MAX_FRAMES, MAX_JOINTS, MAX_MOTORS, MAX_OBJECTS, MAX_UNITS, MODE_BENDING,
+    MODE_PRISMATIC,
 };
 use serde_json::json;
 
@@ -57,6 +58,10 @@ struct Args {
     /// Write what was published (per-module sequence, stamp, φ, θ; counts) to this JSON file.
     #[arg(long)]
     published: Option<PathBuf>,
+    /// Publish `world/state` too (every 10th cycle): the config scene's movable objects carried
+    /// along a line, and one contact from 50 % to 60 % of the run.
+    #[arg(long)]
+    world: bool,
     /// iceoryx2 node name (and heartbeat name).
     #[arg(long, default_value = "replay")]
     name: String,
@@ -137,6 +142,7 @@ struct Pubs {
     kinematics: Publisher<ArmKinematics>,
     dynamics: Publisher<DynamicsOutput>,
     events: Publisher<Event>,
+    world: Option<Publisher<WorldState>>,
 }
 
 #[derive(Default)]
@@ -147,6 +153,9 @@ struct Sent {
     dynamics: u64,
     events: Vec<String>,
     mode_changes: BTreeMap<usize, Vec<String>>,
+    world: u64,
+    world_last: Vec<(String, [f64; 3])>,
+    contact_samples: u64,
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -171,6 +180,24 @@ fn run(args: Args) -> anyhow::Result<()> {
         kinematics: node.publisher(&ns.kinematics())?,
         dynamics: node.publisher(&ns.dynamics())?,
         events: node.publisher(&ns.events())?,
+        world: if args.world {
+            Some(node.publisher(&ns.world_state())?)
+        } else {
+            None
+        },
+    };
+    let movables: Vec<(String, [f64; 3], f64)> = match (&spec.scene, args.world) {
+        (Some(name), true) => pbt_scene::resolve(name)?
+            .objects
+            .iter()
+            .filter(|o| o.is_movable())
+            .map(|o| {
+                let b = o.shape.bounding_box();
+                let c = (b.lo + b.hi) * 0.5;
+                (o.name.clone(), [c.x, c.y, c.z], (b.hi.z - b.lo.z) / 2.0)
+            })
+            .collect(),
+        _ => Vec::new(),
     };
     // Samples sent before a subscriber exists are lost (history 1): wait for the logger.
     let until = Instant::now() + Duration::from_secs_f64(args.wait_subscribers.max(0.0));
@@ -275,6 +302,24 @@ fn run(args: Args) -> anyhow::Result<()> {
                 )?;
             }
         }
+        if let (Some(p), true) = (&pubs.world, count % 10 == 0) {
+            let w = world_state(
+                &q,
+                modes_bits(&spec, tau, args.seconds),
+                tau / args.seconds,
+                &movables,
+            );
+            p.publish_stamped(&w, stamp)?;
+            sent.world += 1;
+            sent.world_last = w
+                .objects()
+                .iter()
+                .map(|o| (o.name.as_str().to_string(), o.offset_m))
+                .collect();
+            if w.n_contacts > 0 {
+                sent.contact_samples += 1;
+            }
+        }
         count += 1;
         Ok::<_, Box<dyn std::error::Error + Send + Sync>>(if count >= total_cycles {
             Flow::Stop
@@ -327,6 +372,9 @@ fn run(args: Args) -> anyhow::Result<()> {
             "node_name": args.name,
             "states_only": states_only,
             "radii": spec.units.iter().map(|u| u.radius).collect::<Vec<_>>(),
+            "world": sent.world,
+            "world_last": sent.world_last.iter().map(|(n, o)| (n.clone(), json!(o))).collect::<serde_json::Map<_, _>>(),
+            "contact_samples": sent.contact_samples,
         });
         std::fs::write(path, v.to_string())
             .with_context(|| format!("writing {}", path.display()))?;
@@ -348,6 +396,48 @@ fn send_event(
     pubs.events.publish(&e)?;
     sent.events.push(format!("{} {module} {text}", kind.name()));
     Ok(())
+}
+
+/// The modes of every module at `tau` (as [`motion`] has them), as mode bits.
+fn modes_bits(spec: &ArmSpec, tau: f64, total: f64) -> u8 {
+    let modes: Vec<Mode> = (1..=spec.n_units())
+        .map(|k| motion(k, tau, total).mode)
+        .collect();
+    ModeString::new(modes).map_or(0, |m| m.to_bits())
+}
+
+/// A world state at fraction `s` of the run: the objects carried `s · (0.1, −0.2, 0.05)` m
+/// (held from 20 % to 80 %), one contact from 50 % to 60 %.
+fn world_state(q: &[f64], modes: u8, s: f64, movables: &[(String, [f64; 3], f64)]) -> WorldState {
+    let mut w = WorldState {
+        n_joints: q.len().min(MAX_JOINTS) as u8,
+        modes,
+        n_objects: movables.len().min(MAX_OBJECTS) as u8,
+        ..WorldState::default()
+    };
+    for (o, v) in w.q.iter_mut().zip(q) {
+        *o = *v;
+    }
+    for (o, (name, c, half)) in w.objects.iter_mut().zip(movables) {
+        let d = [0.1 * s, -0.2 * s, 0.05 * s];
+        *o = ObjectPose {
+            center_m: [c[0] + d[0], c[1] + d[1], c[2] + d[2]],
+            offset_m: d,
+            half_height_m: *half,
+            held: u8::from((0.2..0.8).contains(&s)),
+            name: FixedStr::new(name),
+            ..ObjectPose::default()
+        };
+    }
+    if (0.5..0.6).contains(&s) {
+        w.n_contacts = 1;
+        w.contacts[0] = ContactReport {
+            depth_m: 0.002,
+            point_m: [0.26, 0.0, 0.3],
+            pair: FixedStr::new("unit 2 upper link ↔ screen"),
+        };
+    }
+    w
 }
 
 fn module_state(spec: &ArmSpec, k: usize, m: &Motion, count: u64, total: u64) -> ModuleState {
