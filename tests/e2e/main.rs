@@ -705,6 +705,61 @@ fn the_drivers_run_in_one_world_and_a_killed_world_resumes_where_the_arm_was() {
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
 
+/// The wrist config's default task (configs/tasks/ur5_cavity_demo.toml): over the gap, into the
+/// box with the wrist bending, the part grasped, brought out and put on the table; the
+/// recording shows it there.
+#[test]
+fn the_wrist_demo_takes_the_part_out_of_the_cavity_and_puts_it_on_the_table() {
+    let ns = namespace("cavity");
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("run.rrd");
+    let mut l = Launcher::start(
+        "configs/pbt_wrist_ur5.toml",
+        &["--namespace", &ns, "--record", rrd.to_str().unwrap()],
+    );
+    let (code, out) = l.finish();
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("task: 8/8 steps"), "{out}");
+    assert!(out.contains("task   3/8 turn into the box to the part"), "{out}");
+    assert!(out.contains("task   4/8 holding part (0.10 kg)"), "{out}");
+    let rest = out
+        .lines()
+        .find_map(|l| l.split("task   7/8 part rests at (").nth(1))
+        .unwrap_or_else(|| panic!("no rest line: {out}"));
+    let xyz: Vec<f64> = rest
+        .split(')')
+        .next()
+        .unwrap()
+        .split(", ")
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let off = ((xyz[0] - 0.35).powi(2) + (xyz[1] + 0.45).powi(2) + xyz[2].powi(2)).sqrt();
+    assert!(off < 0.01, "{xyz:?}: {out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+    // The part's bounding box was centred at (0.561, −0.012, 0.145); on the table (top z = 0)
+    // its centre is at (0.35, −0.45, 0.03).
+    let expect = dir.join("expect.json");
+    std::fs::write(
+        &expect,
+        r#"{"world_last": {"part": [-0.211, -0.438, -0.115]}, "straight": false, "expect_contact": false, "tolerance_m": 0.005}"#,
+    )
+    .unwrap();
+    let check = std::process::Command::new(pbt_test_support::python())
+        .arg(root().join("crates/nodes/logger/tests/check_world_rrd.py"))
+        .arg(&rrd)
+        .arg(&expect)
+        .output()
+        .expect("python3 with rerun-sdk");
+    assert!(
+        check.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&check.stdout),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn the_ur5_host_joints_are_planned_executed_on_the_world_and_measured() {
     let ns = namespace("ur5");
@@ -759,7 +814,7 @@ fn the_default_demo_grasps_places_and_folds_and_a_grasp_on_nothing_or_a_place_in
     let expect = dir.join("expect.json");
     std::fs::write(
         &expect,
-        r#"{"world_last": {"bottle": [-0.33045, -0.33, 0.0]}, "straight": false, "expect_contact": false}"#,
+        r#"{"world_last": {"bottle": [-0.33045, -0.33, 0.0]}, "straight": false, "expect_contact": false, "tolerance_m": 0.005}"#,
     )
     .unwrap();
     let check = std::process::Command::new(pbt_test_support::python())

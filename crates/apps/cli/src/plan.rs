@@ -36,6 +36,9 @@ pub struct PlanArgs {
     /// Goal as a tool position x,y,z [m], in whichever modes reach it clear of the scene.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub target: Option<Vec<f64>>,
+    /// With --target: only in these modes (e.g. `P`: the wrist straight, not bending).
+    #[arg(long, requires = "target")]
+    pub modes: Option<String>,
     /// Seed of the planner's random choices (same seed, same path).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -117,9 +120,25 @@ fn plan_value(a: &PlanArgs) -> Result<std::result::Result<Value, String>> {
             if t.len() != 3 {
                 bail!("--target takes x,y,z (3 values), got {}", t.len());
             }
+            let modes = match &a.modes {
+                Some(m) => Some(
+                    m.parse::<ModeString>()
+                        .with_context(|| format!("--modes {m:?}"))?,
+                ),
+                None => None,
+            };
+            if let Some(m) = &modes {
+                if m.len() != spec.n_units() {
+                    bail!(
+                        "--modes {m}: the arm `{}` has {} unit(s)",
+                        spec.name,
+                        spec.n_units()
+                    );
+                }
+            }
             Goal::Position {
                 target: Vector3::new(t[0], t[1], t[2]),
-                modes: None,
+                modes,
             }
         }
         (None, None) => bail!("give --to MODES:q… or --target x,y,z"),

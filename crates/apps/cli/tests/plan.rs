@@ -176,3 +176,65 @@ fn a_target_by_position_and_the_refusals() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("has 4 joints"));
 }
+
+/// The wrist demonstration's part (configs/scenes/ur5_cavity_demo.toml), in a box open away
+/// from the UR5 behind a 6 cm gap: the planner reaches it with the wrist bending, from the
+/// wrist bent in the gap (the demo's step before), and the independent validator agrees the path
+/// is clear and ends with the tool there; with the wrist straight (P) every configuration
+/// reaching it collides, and the planner says so.
+#[test]
+fn the_cavity_part_is_reached_only_with_the_bending_wrist() {
+    const CONFIG: &str = "configs/pbt_wrist_ur5.toml";
+    const SCENE: &str = "configs/scenes/ur5_cavity_demo.toml";
+    const PART: &str = "0.56123,-0.01211,0.15505";
+    const BENT_IN_GAP: &str = "B:0.1741,-1.9739,-1.5817,-1.1568,1.5708,0,0,-1.5";
+    let out = pbt(&[
+        "plan",
+        "-c",
+        CONFIG,
+        "-s",
+        SCENE,
+        "--from",
+        BENT_IN_GAP,
+        "--target",
+        PART,
+        "--modes",
+        "B",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let mut child = Command::new(python())
+        .arg("validate_path.py")
+        .args(["--arm", "ur5", "--scene-file", &format!("{ROOT}/{SCENE}")])
+        .args(["--target", PART])
+        .current_dir(format!("{ROOT}/tools/workspace-ref"))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(&out.stdout).unwrap();
+    let checked = child.wait_with_output().unwrap();
+    assert!(
+        checked.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&checked.stdout),
+        String::from_utf8_lossy(&checked.stderr)
+    );
+    for from in [BENT_IN_GAP, "B:0.1741,-1.9739,-1.5817,-1.1568,1.5708,0,0,0"] {
+        let out = pbt(&[
+            "plan", "-c", CONFIG, "-s", SCENE, "--from", from, "--target", PART, "--modes", "P",
+        ]);
+        let said = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert!(
+            said.contains("the goal is in collision")
+                && said.contains("configurations reaching the target tried (modes P)"),
+            "{said}"
+        );
+    }
+}

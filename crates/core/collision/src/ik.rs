@@ -31,8 +31,10 @@ pub struct ClearIkOptions {
     pub starts: u64,
     /// Null-space steps raising the clearance after each numeric solution. By default 40.
     pub null_space_steps: usize,
-    /// Extra numeric starts tried first, each the first joints of a configuration (the rest
-    /// 0), e.g. a scene's nominal host poses. By default none.
+    /// Extra numeric starts tried first, each the first joints of a configuration, e.g. a
+    /// scene's nominal host poses. The joints a guess leaves out (the PBT units') start at each
+    /// of [`UNIT_SEEDS`] in turn, so that a bent wrist is found from a host pose as readily as a
+    /// straight one. By default none.
     pub initial_guesses: Vec<Vec<f64>>,
 }
 
@@ -51,6 +53,20 @@ impl Default for ClearIkOptions {
         }
     }
 }
+
+/// The (φ, θ) starts every PBT unit takes in turn when an initial guess leaves its joints
+/// out: straight, and bent either way (1.5 rad) with the base turned by quarter turns.
+pub const UNIT_SEEDS: [(f64, f64); 9] = [
+    (0.0, 0.0),
+    (0.0, 1.5),
+    (0.0, -1.5),
+    (PI / 2.0, 1.5),
+    (PI / 2.0, -1.5),
+    (-PI / 2.0, 1.5),
+    (-PI / 2.0, -1.5),
+    (PI, 1.5),
+    (PI, -1.5),
+];
 
 /// A collision-free solution with its clearance.
 #[derive(Debug, Clone, PartialEq)]
@@ -495,18 +511,42 @@ impl CollisionModel {
         let mut first_err = None;
         let (lo, hi) = arm.spec().joint_ranges(modes);
         let mut rng = SplitMix64::new(options.numeric.seed);
-        let seeded = options.initial_guesses.len() as u64;
+        let dof = arm.dof();
+        let mut guesses: Vec<Vec<f64>> = Vec::new();
+        for g in &options.initial_guesses {
+            let seeds: &[(f64, f64)] = if g.len() < dof {
+                &UNIT_SEEDS
+            } else {
+                &UNIT_SEEDS[..1]
+            };
+            for &(phi, theta) in seeds {
+                let mut q = g.clone();
+                let host = arm.spec().host_dof();
+                while q.len() < dof {
+                    // A host's joints come first (0 where the guess stops short of them); the
+                    // units' are pairs (φ, θ).
+                    q.push(match q.len().checked_sub(host) {
+                        None => 0.0,
+                        Some(j) if j % 2 == 0 => phi,
+                        Some(_) => theta,
+                    });
+                }
+                q.truncate(dof);
+                for (j, v) in q.iter_mut().enumerate() {
+                    *v = v.clamp(lo[j], hi[j]);
+                }
+                if !guesses.contains(&q) {
+                    guesses.push(q);
+                }
+            }
+        }
+        let seeded = guesses.len() as u64;
         for s in 0..options.starts.max(1) + seeded {
             // The caller's guesses first (e.g. a scene's nominal poses), then the solver's own
             // start (the middle of the ranges), then random configurations, so they can end
             // on other branches.
             let initial = if s < seeded {
-                let mut q = options.initial_guesses[s as usize].clone();
-                q.resize(arm.dof(), 0.0);
-                for (j, v) in q.iter_mut().enumerate() {
-                    *v = v.clamp(lo[j], hi[j]);
-                }
-                Some(q)
+                Some(guesses[s as usize].clone())
             } else if s == seeded {
                 options.numeric.initial.clone()
             } else {

@@ -37,7 +37,7 @@ mod touch;
 
 pub use capsules::{ArmCapsule, Piece, PieceKind, ScissorModel};
 pub use error::CollisionError;
-pub use ik::{ClearIkError, ClearIkOptions, ClearSolution};
+pub use ik::{ClearIkError, ClearIkOptions, ClearSolution, UNIT_SEEDS};
 pub use model::{
     Checker, Clearance, CollisionModel, Contact, ModelOptions, SelfClearance, SelfContact, Survey,
     UR5_LINK_RADII,

@@ -482,8 +482,8 @@ impl Planner {
     }
 
     /// Plans from `start` to `goal` among the obstacles of `model`: a joint goal directly, an
-    /// end-effector goal to any of its collision-free IK solutions (`ik_guesses` first, e.g. a
-    /// scene's nominal poses), then [`plan_path`] and [`Planner::time_path`]. The one place the
+    /// end-effector goal to any of its collision-free IK solutions (the start and `ik_guesses`
+    /// first, e.g. a scene's nominal poses), then [`plan_path`] and [`Planner::time_path`]. The one place the
     /// `pbt plan` command and the planner process plan among a scene.
     pub fn plan_among(
         &self,
@@ -499,8 +499,11 @@ impl Planner {
                 modes: *modes,
             }],
             Goal::Position { target, modes } => {
+                // The start itself first: a target near where the arm is is found there.
+                let mut initial_guesses = vec![start.q.clone()];
+                initial_guesses.extend(ik_guesses.iter().cloned());
                 let ik = pbt_collision::ClearIkOptions {
-                    initial_guesses: ik_guesses.to_vec(),
+                    initial_guesses,
                     ..Default::default()
                 };
                 let sols = model

@@ -18,7 +18,9 @@ struct Args {
 }
 
 fn to_msg(p: &Pose) -> pbt_msgs::Pose {
-    let q = UnitQuaternion::from_matrix(&p.r);
+    // FK's rotations are orthonormal: the closed-form conversion, not `from_matrix`'s iterative
+    // nearest-rotation search (which took most of this process's time in debug builds).
+    let q = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(p.r));
     pbt_msgs::Pose {
         position_m: [p.p.x, p.p.y, p.p.z],
         orientation_xyzw: [q.i, q.j, q.k, q.w],

@@ -9,7 +9,8 @@ checks the simulated world in it against what pbt-logger-replay published:
 - /world/contacts has a row with the published contact's point and label, and a later empty
   row (the contact cleared).
 
-PUBLISHED.json may say `"straight": false` (the objects did not move along a line) and
+PUBLISHED.json may say `"tolerance_m": T` (how far the end may be from `world_last`),
+`"straight": false` (the objects did not move along a line) and
 `"expect_contact": false` (a run without contacts: only the objects are checked).
 
     check_world_rrd.py RUN.rrd PUBLISHED.json
@@ -55,7 +56,7 @@ def main(rrd, published):
             fail(f"{name}: x does not grow along the line: {xs[:5]}…")
         end = ts[-1]
         err = max(abs(end[i] - last[i]) for i in range(3))
-        if err > 1.5e-4:
+        if err > pub.get("tolerance_m", 1.5e-4):
             fail(f"{name}: ends at {end}, published {last} (off by {err})")
         report["objects"][name] = {"rows": len(ts), "end": end}
     if not pub.get("expect_contact", True):
