@@ -721,7 +721,10 @@ fn the_wrist_demo_takes_the_part_out_of_the_cavity_and_puts_it_on_the_table() {
     let (code, out) = l.finish();
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("task: 8/8 steps"), "{out}");
-    assert!(out.contains("task   3/8 turn into the box to the part"), "{out}");
+    assert!(
+        out.contains("task   3/8 turn into the box to the part"),
+        "{out}"
+    );
     assert!(out.contains("task   4/8 holding part (0.10 kg)"), "{out}");
     let rest = out
         .lines()
@@ -898,6 +901,91 @@ fn the_default_demo_grasps_places_and_folds_and_a_grasp_on_nothing_or_a_place_in
         out.contains("step 2: the gripper closed on nothing"),
         "{out}"
     );
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}
+
+/// θ torques `pbt torque` computes for `config` in `modes` at `q` (the gravity column).
+fn gravity_of(config: &str, modes: &str, q: &[f64]) -> Vec<f64> {
+    let q = q
+        .iter()
+        .map(|v| v.to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    let out = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
+        .args([
+            "torque", "--config", config, "--modes", modes, "--q", &q, "--json",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
+    v["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["gravity_nm"].as_f64().unwrap())
+        .collect()
+}
+
+/// The MyActuator plugin on its simulated bus (configs/two_module_arm_can_sim.toml): the real
+/// CAN driver's frames, the world's coupled physics. Its measured state is the world's true
+/// state, and module 1's holding current carries unit 2's weight.
+#[test]
+fn the_can_driver_drives_the_coupled_world() {
+    const CONFIG: &str = "configs/two_module_arm_can_sim.toml";
+    let ns = namespace("canworld");
+    let task = root().join("tests/e2e/tasks/can_world_hold.toml");
+    let mut l = Launcher::start(
+        CONFIG,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    );
+    l.wait_for("ready  world");
+    l.wait_for("task   3/3 hold");
+    std::thread::sleep(Duration::from_millis(2500));
+    let w = echo_json(&ns, "world/state");
+    let m1 = echo_json(&ns, "module/1/state");
+    let q = floats(&w["q"]);
+    let (phi, theta) = (
+        m1["phi_rad"].as_f64().unwrap(),
+        m1["theta_rad"].as_f64().unwrap(),
+    );
+    // What the CAN driver measured (0.01° encoder steps through the protocol) is the world's.
+    assert!(
+        (phi - q[0]).abs() < 1e-3 && (theta - q[1]).abs() < 1e-3,
+        "module 1 ({phi}, {theta}) vs world {q:?}"
+    );
+    assert!((q[1] - 0.6).abs() < 0.02, "bent: {q:?}");
+    // Holding torque of the bending drive from its two X4-24 motors' currents (k_t = 1.9 N·m/A,
+    // r_rev = 2, shared equally): τ_θ = r_rev · k_t · (|i₁| + |i₂|).
+    let motors = m1["motors"].as_array().unwrap();
+    let i: f64 = motors[3..5]
+        .iter()
+        .map(|m| m["current_a"].as_f64().unwrap().abs())
+        .sum();
+    let held = 2.0 * 1.9 * i;
+    let coupled = gravity_of(CONFIG, "BP", &q)[1].abs();
+    let alone = gravity_of("configs/single_large.toml", "B", &q[..2])[1].abs();
+    println!("held {held:.3} N·m, g(q) coupled {coupled:.3}, alone {alone:.3}, q {q:?}");
+    assert!(
+        coupled > 1.5 * alone,
+        "unit 2 matters: {coupled} vs {alone}"
+    );
+    assert!(
+        (held - coupled).abs() < 0.15 * coupled,
+        "held {held} N·m vs g(q) of the coupled arm {coupled} (a module alone: {alone})"
+    );
+    let (code, out) = l.finish();
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("task: 3/3 steps"), "{out}");
+    assert!(!out.contains("command dropped"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
 

@@ -13,6 +13,8 @@
 //!   (brakes on). Configured from the module's TOML table ([`config::DriverConfig`]).
 //! - [`clutch`]: the module's clutch, switched through an IO node on the bus or a GPIO line.
 //! - [`plugin`]: the driver behind the driver SDK's C ABI (`myactuator-can`).
+//! - [`world`]: with `interface = "sim"` and the arm's world process running, the simulated
+//!   motors keep the protocol and the world moves them (coupled physics under the real driver).
 //!
 //! The `pbt-can` binary has `decode` and `encode` (the protocol crate's `pbt can` commands) and
 //! `sim-bus`, which serves a simulated bus to other processes.
@@ -55,3 +57,4 @@ pub mod driver;
 pub mod plugin;
 pub mod sim;
 pub mod transport;
+pub mod world;

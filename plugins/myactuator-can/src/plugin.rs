@@ -21,6 +21,7 @@ use crate::driver::{
 };
 use crate::sim::{SimBus, SimClock};
 use crate::transport::Transport;
+use crate::world::WorldCoupling;
 use pbt_myactuator_protocol::ErrorFlags;
 use pbt_plugin_sdk::{
     clutch, clutch_request, fault, motor_mode, Commands, Config, CycleTime, Driver, DriverError,
@@ -32,6 +33,8 @@ pub struct CanDriver {
     driver: ModuleDriver<Box<dyn Transport>>,
     /// The in-process simulated bus, for `interface = "sim"`.
     sim: Option<SimBus>,
+    /// Its motors moved by the arm's world process, when one runs (`[sim] world`).
+    world: Option<WorldCoupling>,
 }
 
 impl std::fmt::Debug for CanDriver {
@@ -193,6 +196,11 @@ impl CanDriver {
     pub fn sim_bus(&self) -> Option<&SimBus> {
         self.sim.as_ref()
     }
+
+    /// True when the simulated motors move in the arm's world process.
+    pub fn in_world(&self) -> bool {
+        self.world.is_some()
+    }
 }
 
 impl Driver for CanDriver {
@@ -206,14 +214,22 @@ impl Driver for CanDriver {
             }
             _ => (open_transport(&cfg).map_err(|e| sdk_error(&e))?, None),
         };
+        let world = match &sim {
+            Some(bus) => match config.module() {
+                Ok(desc) => WorldCoupling::connect(&cfg, &desc, bus)?,
+                // A host that describes no module (a bare test harness): the bus alone.
+                Err(_) => None,
+            },
+            None => None,
+        };
         let driver = ModuleDriver::configure(cfg, transport).map_err(|e| sdk_error(&e))?;
-        Ok(CanDriver { driver, sim })
+        Ok(CanDriver { driver, sim, world })
     }
 
     fn takeover(&mut self, handover: &HandOver) -> Result<(), DriverError> {
-        // Real motors are where they are (activate reads them). Simulated ones of a new
-        // instance start where the running module's were.
-        if let Some(bus) = &self.sim {
+        // Real motors are where they are (activate reads them), and so are the world's.
+        // Simulated ones of a new instance alone start where the running module's were.
+        if let (Some(bus), None) = (&self.sim, &self.world) {
             let fb = &handover.feedback;
             if fb.n_motors as usize == self.driver.config().n_motors() {
                 for ((_, m), f) in self.driver.config().motors().zip(fb.motors()) {
@@ -232,14 +248,33 @@ impl Driver for CanDriver {
     }
 
     fn read(&mut self, time: &CycleTime, out: &mut Feedback) -> Result<(), DriverError> {
+        if let (Some(w), Some(bus)) = (&mut self.world, &self.sim) {
+            w.read(time.now_ns, bus)?;
+        }
         let r = self.driver.read().map(|_| ());
         fill(self.driver.state(), time, out);
+        if let Some(w) = &self.world {
+            let (flags, text) = w.faults();
+            if flags != 0 {
+                out.fault_flags |= flags;
+                out.set_fault_text(text);
+            }
+        }
         r.map_err(|e| sdk_error(&e))
     }
 
-    fn write(&mut self, _time: &CycleTime, commands: &Commands) -> Result<(), DriverError> {
+    fn write(&mut self, time: &CycleTime, commands: &Commands) -> Result<(), DriverError> {
         let cmd = command(self.driver.config().n_motors(), commands)?;
-        self.driver.write(&cmd).map_err(|e| sdk_error(&e))
+        let r = self.driver.write(&cmd).map_err(|e| sdk_error(&e));
+        if let (Some(w), Some(bus)) = (&mut self.world, &self.sim) {
+            let clutch = match cmd.clutch {
+                ClutchRequest::Engage => pbt_world::ClutchRequest::Engage,
+                ClutchRequest::Release => pbt_world::ClutchRequest::Release,
+                ClutchRequest::Keep => pbt_world::ClutchRequest::Keep,
+            };
+            w.write(time.cycle, clutch, bus)?;
+        }
+        r
     }
 
     fn deactivate(&mut self, swap_out: bool) -> Result<(), DriverError> {

@@ -34,12 +34,22 @@ pub fn required_packages(spec: &ArmSpec) -> Vec<String> {
     pkgs
 }
 
-/// Whether a launch of `spec` runs the world process: every module uses the sim plugin and
-/// none of them is told to run alone (`world = "off"`). A mixed arm's sim modules run alone.
+/// Whether a launch of `spec` runs the world process: every module is simulated — the sim
+/// plugin, or the MyActuator plugin on its simulated bus (`interface = "sim"`) — and none of
+/// them is told to run alone (`world = "off"`, `[sim] world = "off"`). A mixed arm's
+/// simulated modules run alone.
 pub fn world_serves(spec: &ArmSpec) -> bool {
     spec.units.iter().all(|u| {
-        u.driver.plugin == "sim"
-            && u.driver.config.get("world").and_then(|v| v.as_str()) != Some("off")
+        let c = &u.driver.config;
+        let str_at = |v: Option<&toml::Value>| v.and_then(|v| v.as_str().map(str::to_string));
+        match u.driver.plugin.as_str() {
+            "sim" => str_at(c.get("world")).as_deref() != Some("off"),
+            "myactuator-can" => {
+                str_at(c.get("interface")).as_deref() == Some("sim")
+                    && str_at(c.get("sim").and_then(|s| s.get("world"))).as_deref() != Some("off")
+            }
+            _ => false,
+        }
     })
 }
 

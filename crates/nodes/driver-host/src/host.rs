@@ -370,8 +370,12 @@ impl State {
         failure
     }
 
-    /// Takes every new command and the e-stop events addressed to this module.
-    fn receive(&mut self, ports: &Ports, now: u64) {
+    /// Takes every new command and the e-stop events addressed to this module. Commands are
+    /// judged against the clock when they are taken, not the cycle's start: a plugin whose read
+    /// waits for its bus (CAN replies take milliseconds) would otherwise see commands published
+    /// meanwhile as stamped in the future.
+    fn receive(&mut self, ports: &Ports, cycle_now: u64) {
+        let now = pbt_msgs::monotonic_ns().max(cycle_now);
         let k = self.module;
         while let Ok(Some(c)) = ports.commands.next() {
             self.commands += 1;

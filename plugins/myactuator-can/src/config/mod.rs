@@ -190,6 +190,22 @@ pub struct SimSettings {
     /// Time the simulated clutch takes to switch after its output did `[ms]` (what its sensor
     /// shows). By default, 30.
     pub clutch_switch_ms: f64,
+    /// Where the simulated motors' physics runs. By default, in the arm's world process when
+    /// one runs.
+    pub world: SimWorld,
+}
+
+/// Where the motors of `interface = "sim"` move (`[sim] world = …`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SimWorld {
+    /// In the arm's world process (`pbt-sim-world`) when one answers, else alone.
+    #[default]
+    Auto,
+    /// Alone: each motor its own first-order model on the bus.
+    Off,
+    /// In the world process; configure fails without one.
+    Required,
 }
 
 /// The whole driver configuration.
@@ -334,6 +350,7 @@ fn build(raw: raw::Config) -> Result<DriverConfig, ConfigError> {
                 0.0,
                 10_000.0,
             )?,
+            world: raw.sim.world,
         },
     })
 }

@@ -125,6 +125,8 @@ pub(super) struct Sim {
     pub latency_ms: f64,
     #[serde(default = "defaults::clutch_switch_ms")]
     pub clutch_switch_ms: f64,
+    #[serde(default)]
+    pub world: super::SimWorld,
 }
 
 impl Default for Sim {
@@ -132,6 +134,7 @@ impl Default for Sim {
         Sim {
             latency_ms: defaults::latency_ms(),
             clutch_switch_ms: defaults::clutch_switch_ms(),
+            world: super::SimWorld::default(),
         }
     }
 }

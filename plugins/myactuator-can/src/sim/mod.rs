@@ -452,6 +452,21 @@ impl SimBus {
         })
     }
 
+    /// Puts the clutch on the IO node at `request_id` where an outside model (the world) says
+    /// it is: engaged or released, arrived (its sensor shows it at once).
+    pub fn set_io_clutch_engaged(&self, request_id: u16, engaged: bool) {
+        let mut g = self.lock();
+        g.catch_up();
+        if let Some(c) = g
+            .io_nodes
+            .get_mut(&request_id)
+            .and_then(|n| n.clutch.as_mut())
+        {
+            c.engaged = engaged;
+            c.target = engaged;
+        }
+    }
+
     /// Makes the clutch on the IO node at `request_id` stay where it is (or move again).
     pub fn set_io_clutch_stuck(&self, request_id: u16, stuck: bool) {
         let mut g = self.lock();

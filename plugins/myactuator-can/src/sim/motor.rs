@@ -132,6 +132,8 @@ pub struct SimMotor {
     pid_v3: PidGainsV3,
     pid_v4: [f32; 9],
     frames_received: u64,
+    /// Moved from outside ([`SimMotor::set_external`]): the world's physics, not this model.
+    external: bool,
     /// Multi-turn encoder zero offset in use `[pulses]`.
     encoder_offset: i64,
     /// Zero offset written to ROM, in use after the next reset `[pulses]`.
@@ -167,6 +169,7 @@ impl SimMotor {
             },
             pid_v4: [0.6, 0.02, 0.0, 0.3, 0.01, 0.0, 0.5, 0.0, 0.0],
             frames_received: 0,
+            external: false,
             encoder_offset: 0,
             rom_encoder_offset: 0,
             spec,
@@ -288,6 +291,29 @@ impl SimMotor {
         self.load_current_a = a;
     }
 
+    /// Hands the motion to an outside model (the simulated world): the motor keeps its
+    /// protocol — modes, brake, watchdog, errors, PID tables, encoder — but no longer follows
+    /// its own model or heats by itself; [`SimMotor::set_measured`] says where it is, and in
+    /// between it goes on at the measured speed.
+    pub fn set_external(&mut self, external: bool) {
+        self.external = external;
+    }
+
+    /// True when an outside model moves it.
+    pub fn is_external(&self) -> bool {
+        self.external
+    }
+
+    /// What the outside model measured: angle `[°]`, speed `[°/s]`, q-axis current `[A]`,
+    /// temperature `[°C]` (as the motor reports them, on its side of any mirroring).
+    pub fn set_measured(&mut self, angle_deg: f64, speed_dps: f64, iq_a: f64, temperature_c: f64) {
+        self.angle_deg = angle_deg;
+        self.speed_dps = speed_dps;
+        self.iq_a = iq_a;
+        self.temperature_c = temperature_c;
+        self.update_errors();
+    }
+
     fn update_errors(&mut self) {
         let over = self.spec.over_temperature_c;
         if self.temperature_c >= over {
@@ -330,6 +356,13 @@ impl SimMotor {
     }
 
     fn step(&mut self, dt: f64) {
+        if self.external {
+            // Between two measurements the shaft goes on at the measured speed, so that motors
+            // read at different moments of one cycle agree as the world's do.
+            self.angle_deg += self.speed_dps * dt;
+            self.update_errors();
+            return;
+        }
         let s = &self.spec;
         let (desired_dps, iq_cmd) = match self.mode {
             SimMode::Off => (0.0, None),
@@ -622,6 +655,35 @@ mod tests {
         m.advance(Duration::from_secs(2));
         assert!((m.angle_deg() - 90.0).abs() < 0.05, "{}", m.angle_deg());
         assert!(m.speed_dps().abs() < 1.0);
+    }
+
+    #[test]
+    fn moved_from_outside_it_keeps_its_protocol_and_reports_what_it_was_told() {
+        let mut m = motor();
+        m.set_external(true);
+        m.handle(Duration::ZERO, &Request::position(90.0, 180.0).unwrap());
+        m.set_measured(10.0, 20.0, 1.5, 40.0);
+        // Its own model does not move it; in between measurements it goes on at their speed.
+        m.advance(Duration::from_millis(100));
+        assert!((m.angle_deg() - 12.0).abs() < 1e-9, "{}", m.angle_deg());
+        assert_eq!(
+            m.mode(),
+            SimMode::Position {
+                target_deg: 90.0,
+                max_speed_dps: 180.0
+            }
+        );
+        let Some(Reply::Status2(f)) = m.handle(Duration::from_millis(100), &Request::ReadStatus2)
+        else {
+            panic!("a status 2 reply")
+        };
+        assert_eq!(
+            (f.angle_deg, f.speed_dps, f.iq_centiamps, f.temperature_c),
+            (12, 20, 150, 40)
+        );
+        // Its protection still acts on what the outside model says.
+        m.set_measured(12.0, 0.0, 0.0, 95.0);
+        assert_eq!(m.mode(), SimMode::Off);
     }
 
     #[test]
