@@ -10,22 +10,51 @@ use pbt_world::{Settings, World, WorldOptions};
 use std::hint::black_box;
 use std::time::Instant;
 
-fn arms() -> Vec<(&'static str, ArmSpec, Option<pbt_scene::Scene>)> {
+/// (name, arm, scene, contact response).
+type Case = (
+    &'static str,
+    ArmSpec,
+    Option<pbt_scene::Scene>,
+    pbt_world::ContactResponse,
+);
+
+fn arms() -> Vec<Case> {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../configs/");
     let mut two = pbt_model::load(format!("{root}two_module_arm.toml")).expect("config");
     two.modes = "PB".parse().expect("modes");
     two.q0 = vec![0.3, 1.0, -0.4, 0.6];
     let wrist = pbt_model::load(format!("{root}pbt_wrist_ur5.toml")).expect("config");
     let table = pbt_scene::reference("table").expect("scene");
+    // Bent into the table's front wall and held there: the penalty pushes every step.
+    let mut pressed = two.clone();
+    pressed.modes = "BB".parse().expect("modes");
+    pressed.q0 = vec![0.0, 1.2, 0.0, 0.0];
+    let mut wall = table.clone();
+    wall.objects.retain(|o| o.name != "shelf");
+    let stop = pbt_world::ContactResponse::Stop;
     vec![
-        ("two units (PB)", two.clone(), None),
-        ("two units (PB), table contacts", two, Some(table)),
-        ("UR5 + wrist (B)", wrist, None),
+        ("two units (PB)", two.clone(), None, stop),
+        ("two units (PB), table contacts", two, Some(table), stop),
+        (
+            "two units (BB) pressed into the wall, penalty",
+            pressed,
+            Some(wall),
+            pbt_world::ContactResponse::penalty(),
+        ),
+        ("UR5 + wrist (B)", wrist, None, stop),
     ]
 }
 
-fn world(spec: &ArmSpec, scene: Option<&pbt_scene::Scene>) -> World {
-    let w = World::new(spec, &[Settings::default()], WorldOptions::default()).expect("world");
+fn world(
+    spec: &ArmSpec,
+    scene: Option<&pbt_scene::Scene>,
+    contact: pbt_world::ContactResponse,
+) -> World {
+    let options = WorldOptions {
+        contact,
+        ..WorldOptions::default()
+    };
+    let w = World::new(spec, &[Settings::default()], options).expect("world");
     match scene {
         Some(s) => w.with_scene(s).expect("scene"),
         None => w,
@@ -46,16 +75,16 @@ fn per_step_us(mut f: impl FnMut()) -> f64 {
 
 fn main() {
     let mut c = Criterion::default().configure_from_args();
-    for (name, spec, scene) in arms() {
-        let mut w = world(&spec, scene.as_ref());
+    for (name, spec, scene, contact) in arms() {
+        let mut w = world(&spec, scene.as_ref(), contact);
         c.bench_function(&format!("world step 1 ms, {name}"), |b| {
             b.iter(|| w.step(black_box(1e-3)).expect("step"))
         });
     }
     c.final_summary();
     println!("\nsummary (best of 5 × 2000 steps, same run):");
-    for (name, spec, scene) in arms() {
-        let mut w = world(&spec, scene.as_ref());
+    for (name, spec, scene, contact) in arms() {
+        let mut w = world(&spec, scene.as_ref(), contact);
         let step = per_step_us(|| w.step(black_box(1e-3)).expect("step"));
         let d = Dynamics::new(&spec, &spec.modes).expect("dynamics");
         let (mut q, mut qd) = (spec.q0.clone(), vec![0.0; spec.dof()]);
