@@ -450,8 +450,15 @@ proptest! {
         let m: ModeString = m.parse().unwrap();
         let q = q_for(&spec, &m, &u);
         let j = arm.jacobian(&q, &m).unwrap();
-        let w = (&j * j.transpose()).determinant().max(0.0).sqrt();
+        let jjt = &j * j.transpose();
+        let det = jjt.determinant();
         let ours = arm.manipulability(&q, &m).unwrap();
-        prop_assert!((ours - w).abs() <= 1e-9 * w.max(1e-6), "{} vs {}", ours, w);
+        // Compared as determinants, to rounding of a 3×3 determinant of that scale: near a
+        // singularity the square root magnifies the last bits (w ≈ 5e-7 differed by 7e-15).
+        let scale = jjt.norm().max(1e-3).powi(3);
+        prop_assert!(
+            (ours * ours - det.max(0.0)).abs() <= 1e-12 * scale,
+            "{} vs {} (det {})", ours, det.max(0.0).sqrt(), det
+        );
     }
 }
