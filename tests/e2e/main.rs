@@ -15,6 +15,21 @@ fn max_goal_error(out: &str) -> f64 {
         .unwrap_or_else(|| panic!("no goal error in the summary: {out}"))
 }
 
+/// Launches `config` in namespace `ns` on the task file `task`, without a recording.
+fn start_task(config: &str, ns: &str, task: &std::path::Path) -> Launcher {
+    Launcher::start(
+        config,
+        &[
+            "--namespace",
+            ns,
+            "--rerun",
+            "off",
+            "--task",
+            task.to_str().unwrap(),
+        ],
+    )
+}
+
 /// Launches the arm on `tests/e2e/tasks/<task>` recording to a fresh `.rrd`; the namespace,
 /// the recording's folder and file, the exit code and the output.
 fn recorded_task(
@@ -45,17 +60,7 @@ fn recorded_task(
 fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
     let ns = namespace("task");
     let task = root().join("tests/e2e/tasks/short.toml");
-    let mut l = Launcher::start(
-        ARM,
-        &[
-            "--namespace",
-            &ns,
-            "--rerun",
-            "off",
-            "--task",
-            task.to_str().unwrap(),
-        ],
-    );
+    let mut l = start_task(ARM, &ns, &task);
     let (code, out) = l.finish();
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("task: 4/4 steps"), "{out}");
@@ -705,6 +710,52 @@ fn the_drivers_run_in_one_world_and_a_killed_world_resumes_where_the_arm_was() {
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
 
+/// Where the task's `line` ("task   6/7 bottle rests at (") says the object came to rest.
+fn rest_point(out: &str, line: &str) -> [f64; 3] {
+    let rest = out
+        .lines()
+        .find_map(|l| l.split(line).nth(1))
+        .unwrap_or_else(|| panic!("no {line:?} line: {out}"));
+    let xyz: Vec<f64> = rest
+        .split(')')
+        .next()
+        .unwrap()
+        .split(", ")
+        .map(|v| v.parse().unwrap())
+        .collect();
+    [xyz[0], xyz[1], xyz[2]]
+}
+
+/// Reads `rrd` back with the rerun SDK (`check_world_rrd.py`): the movable `object` drawn and
+/// ending moved by `offset` (within 5 mm), no contact expected. `dir` holds the expectation.
+fn check_object_in_recording(
+    dir: &std::path::Path,
+    rrd: &std::path::Path,
+    object: &str,
+    offset: [f64; 3],
+) {
+    let expect = dir.join("expect.json");
+    let text = serde_json::json!({
+        "world_last": { object: offset },
+        "straight": false,
+        "expect_contact": false,
+        "tolerance_m": 0.005,
+    });
+    std::fs::write(&expect, text.to_string()).unwrap();
+    let check = std::process::Command::new(pbt_test_support::python())
+        .arg(root().join("crates/nodes/logger/tests/check_world_rrd.py"))
+        .arg(rrd)
+        .arg(&expect)
+        .output()
+        .expect("python3 with rerun-sdk");
+    assert!(
+        check.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&check.stdout),
+        String::from_utf8_lossy(&check.stderr)
+    );
+}
+
 /// The wrist config's default task (configs/tasks/ur5_cavity_demo.toml): over the gap, into the
 /// box with the wrist bending, the part grasped, brought out and put on the table; the
 /// recording shows it there.
@@ -726,40 +777,13 @@ fn the_wrist_demo_takes_the_part_out_of_the_cavity_and_puts_it_on_the_table() {
         "{out}"
     );
     assert!(out.contains("task   4/8 holding part (0.10 kg)"), "{out}");
-    let rest = out
-        .lines()
-        .find_map(|l| l.split("task   7/8 part rests at (").nth(1))
-        .unwrap_or_else(|| panic!("no rest line: {out}"));
-    let xyz: Vec<f64> = rest
-        .split(')')
-        .next()
-        .unwrap()
-        .split(", ")
-        .map(|v| v.parse().unwrap())
-        .collect();
+    let xyz = rest_point(&out, "task   7/8 part rests at (");
     let off = ((xyz[0] - 0.35).powi(2) + (xyz[1] + 0.45).powi(2) + xyz[2].powi(2)).sqrt();
     assert!(off < 0.01, "{xyz:?}: {out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
     // The part's bounding box was centred at (0.561, −0.012, 0.145); on the table (top z = 0)
     // its centre is at (0.35, −0.45, 0.03).
-    let expect = dir.join("expect.json");
-    std::fs::write(
-        &expect,
-        r#"{"world_last": {"part": [-0.211, -0.438, -0.115]}, "straight": false, "expect_contact": false, "tolerance_m": 0.005}"#,
-    )
-    .unwrap();
-    let check = std::process::Command::new(pbt_test_support::python())
-        .arg(root().join("crates/nodes/logger/tests/check_world_rrd.py"))
-        .arg(&rrd)
-        .arg(&expect)
-        .output()
-        .expect("python3 with rerun-sdk");
-    assert!(
-        check.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&check.stdout),
-        String::from_utf8_lossy(&check.stderr)
-    );
+    check_object_in_recording(&dir, &rrd, "part", [-0.211, -0.438, -0.115]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -767,17 +791,7 @@ fn the_wrist_demo_takes_the_part_out_of_the_cavity_and_puts_it_on_the_table() {
 fn the_ur5_host_joints_are_planned_executed_on_the_world_and_measured() {
     let ns = namespace("ur5");
     let task = root().join("tests/e2e/tasks/ur5_host.toml");
-    let mut l = Launcher::start(
-        "configs/pbt_wrist_ur5.toml",
-        &[
-            "--namespace",
-            &ns,
-            "--rerun",
-            "off",
-            "--task",
-            task.to_str().unwrap(),
-        ],
-    );
+    let mut l = start_task("configs/pbt_wrist_ur5.toml", &ns, &task);
     l.wait_for("ready  host");
     l.wait_for("task   2/3 hold");
     // The step counted only once the measured joints, the UR5's among them, were at its goal.
@@ -814,24 +828,7 @@ fn the_default_demo_grasps_places_and_folds_and_a_grasp_on_nothing_or_a_place_in
     assert_eq!(code, 0, "{out}");
     // The recording shows the bottle where the world put it: on the side table, moved by
     // (0, −0.33) − (0.33045, 0) in x, y and not in z (it stands on a surface as high as the table).
-    let expect = dir.join("expect.json");
-    std::fs::write(
-        &expect,
-        r#"{"world_last": {"bottle": [-0.33045, -0.33, 0.0]}, "straight": false, "expect_contact": false, "tolerance_m": 0.005}"#,
-    )
-    .unwrap();
-    let check = std::process::Command::new(pbt_test_support::python())
-        .arg(root().join("crates/nodes/logger/tests/check_world_rrd.py"))
-        .arg(&rrd)
-        .arg(&expect)
-        .output()
-        .expect("python3 with rerun-sdk");
-    assert!(
-        check.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&check.stdout),
-        String::from_utf8_lossy(&check.stderr)
-    );
+    check_object_in_recording(&dir, &rrd, "bottle", [-0.33045, -0.33, 0.0]);
     std::fs::remove_dir_all(&dir).unwrap();
     // The config's `[launch] task`: configs/tasks/two_module_demo.toml.
     assert!(out.contains("task: 7/7 steps"), "{out}");
@@ -842,34 +839,14 @@ fn the_default_demo_grasps_places_and_folds_and_a_grasp_on_nothing_or_a_place_in
         out.contains("task   4/7 holding bottle (0.30 kg) at 60.0 mm"),
         "{out}"
     );
-    let rest = out
-        .lines()
-        .find_map(|l| l.split("task   6/7 bottle rests at (").nth(1))
-        .unwrap_or_else(|| panic!("no rest line: {out}"));
-    let xyz: Vec<f64> = rest
-        .split(')')
-        .next()
-        .unwrap()
-        .split(", ")
-        .map(|v| v.parse().unwrap())
-        .collect();
+    let xyz = rest_point(&out, "task   6/7 bottle rests at (");
     let off = ((xyz[0] - 0.0).powi(2) + (xyz[1] + 0.33).powi(2) + (xyz[2] - 0.258).powi(2)).sqrt();
     assert!(off < 0.01, "{xyz:?}: {out}");
     assert!(out.contains("task   7/7 fold back into the box"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
     let ns = namespace("place-air");
     let task = root().join("tests/e2e/tasks/place_in_air.toml");
-    let mut l = Launcher::start(
-        ARM,
-        &[
-            "--namespace",
-            &ns,
-            "--rerun",
-            "off",
-            "--task",
-            task.to_str().unwrap(),
-        ],
-    );
+    let mut l = start_task(ARM, &ns, &task);
     let (code, out) = l.finish();
     assert_ne!(code, 0, "{out}");
     assert!(out.contains("task: 4/5 steps"), "{out}");
@@ -883,17 +860,7 @@ fn the_default_demo_grasps_places_and_folds_and_a_grasp_on_nothing_or_a_place_in
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
     let ns = namespace("grasp-air");
     let task = root().join("tests/e2e/tasks/grasp_nothing.toml");
-    let mut l = Launcher::start(
-        ARM,
-        &[
-            "--namespace",
-            &ns,
-            "--rerun",
-            "off",
-            "--task",
-            task.to_str().unwrap(),
-        ],
-    );
+    let mut l = start_task(ARM, &ns, &task);
     let (code, out) = l.finish();
     assert_ne!(code, 0, "{out}");
     assert!(out.contains("task: 1/2 steps"), "{out}");
@@ -904,8 +871,9 @@ fn the_default_demo_grasps_places_and_folds_and_a_grasp_on_nothing_or_a_place_in
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
 
-/// θ torques `pbt torque` computes for `config` in `modes` at `q` (the gravity column).
-fn gravity_of(config: &str, modes: &str, q: &[f64]) -> Vec<f64> {
+/// The gravity torques `pbt torque` computes for `config` in `modes` at `q`, with `extra`
+/// arguments (e.g. `--payload 0.3`).
+fn gravity_of(config: &str, modes: &str, q: &[f64], extra: &[&str]) -> Vec<f64> {
     let q = q
         .iter()
         .map(|v| v.to_string())
@@ -915,6 +883,7 @@ fn gravity_of(config: &str, modes: &str, q: &[f64]) -> Vec<f64> {
         .args([
             "torque", "--config", config, "--modes", modes, "--q", &q, "--json",
         ])
+        .args(extra)
         .current_dir(root())
         .output()
         .unwrap();
@@ -936,17 +905,7 @@ fn the_can_driver_drives_the_coupled_world() {
     const CONFIG: &str = "configs/two_module_arm_can_sim.toml";
     let ns = namespace("canworld");
     let task = root().join("tests/e2e/tasks/can_world_hold.toml");
-    let mut l = Launcher::start(
-        CONFIG,
-        &[
-            "--namespace",
-            &ns,
-            "--rerun",
-            "off",
-            "--task",
-            task.to_str().unwrap(),
-        ],
-    );
+    let mut l = start_task(CONFIG, &ns, &task);
     l.wait_for("ready  world");
     l.wait_for("task   3/3 hold");
     std::thread::sleep(Duration::from_millis(2500));
@@ -971,8 +930,8 @@ fn the_can_driver_drives_the_coupled_world() {
         .map(|m| m["current_a"].as_f64().unwrap().abs())
         .sum();
     let held = 2.0 * 1.9 * i;
-    let coupled = gravity_of(CONFIG, "BP", &q)[1].abs();
-    let alone = gravity_of("configs/single_large.toml", "B", &q[..2])[1].abs();
+    let coupled = gravity_of(CONFIG, "BP", &q, &[])[1].abs();
+    let alone = gravity_of("configs/single_large.toml", "B", &q[..2], &[])[1].abs();
     println!("held {held:.3} N·m, g(q) coupled {coupled:.3}, alone {alone:.3}, q {q:?}");
     assert!(
         coupled > 1.5 * alone,
@@ -991,43 +950,14 @@ fn the_can_driver_drives_the_coupled_world() {
 
 /// Gravity torques `pbt torque` computes at `q` with `payload` on the two-module arm (BB).
 fn gravity_with(q: &[f64], payload: f64) -> Vec<f64> {
-    let q = q
-        .iter()
-        .map(|v| v.to_string())
-        .collect::<Vec<_>>()
-        .join(",");
-    let out = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
-        .args([
-            "torque", "--config", ARM, "--modes", "BB", "--q", &q, "--json",
-        ])
-        .args(["--payload", &payload.to_string()])
-        .current_dir(root())
-        .output()
-        .unwrap();
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    v["joints"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|j| j["gravity_nm"].as_f64().unwrap())
-        .collect()
+    gravity_of(ARM, "BB", q, &["--payload", &payload.to_string()])
 }
 
 #[test]
 fn the_feed_forward_carries_what_the_gripper_holds() {
     let ns = namespace("payload");
     let task = root().join("tests/e2e/tasks/grasp_hold.toml");
-    let mut l = Launcher::start(
-        ARM,
-        &[
-            "--namespace",
-            &ns,
-            "--rerun",
-            "off",
-            "--task",
-            task.to_str().unwrap(),
-        ],
-    );
+    let mut l = start_task(ARM, &ns, &task);
     l.wait_for("holding bottle (0.30 kg)");
     l.wait_for("task   5/5 hold");
     std::thread::sleep(Duration::from_millis(1500));

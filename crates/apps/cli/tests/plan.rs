@@ -22,32 +22,42 @@ fn python() -> String {
         .unwrap_or_else(|| "python3".into())
 }
 
-/// Plans and hands the JSON to the independent validator; returns the plan.
-fn plan_checked(scene: &str, from: &str, to: &str) -> Value {
-    let out = pbt(&[
-        "plan", "--scene", scene, "--from", from, "--to", to, "--json",
-    ]);
+/// Hands a `pbt plan --json` output to the independent validator (`validate_path.py` with
+/// `args`) and fails with its verdict unless it finds the path sound.
+fn validate(plan: &Output, args: &[&str], what: &str) {
     assert!(
-        out.status.success(),
+        plan.status.success(),
         "{}",
-        String::from_utf8_lossy(&out.stdout)
+        String::from_utf8_lossy(&plan.stdout)
     );
     let mut child = Command::new(python())
         .arg("validate_path.py")
-        .args(["--scene", scene, "--goal", to])
+        .args(args)
         .current_dir(format!("{ROOT}/tools/workspace-ref"))
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    child.stdin.take().unwrap().write_all(&out.stdout).unwrap();
+    child.stdin.take().unwrap().write_all(&plan.stdout).unwrap();
     let checked = child.wait_with_output().unwrap();
     assert!(
         checked.status.success(),
-        "{scene} {from} → {to}: {}{}",
+        "{what}: {}{}",
         String::from_utf8_lossy(&checked.stdout),
         String::from_utf8_lossy(&checked.stderr)
+    );
+}
+
+/// Plans and hands the JSON to the independent validator; returns the plan.
+fn plan_checked(scene: &str, from: &str, to: &str) -> Value {
+    let out = pbt(&[
+        "plan", "--scene", scene, "--from", from, "--to", to, "--json",
+    ]);
+    validate(
+        &out,
+        &["--scene", scene, "--goal", to],
+        &format!("{scene} {from} → {to}"),
     );
     serde_json::from_slice(&out.stdout).unwrap()
 }
@@ -202,28 +212,18 @@ fn the_cavity_part_is_reached_only_with_the_bending_wrist() {
         "B",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stdout)
-    );
-    let mut child = Command::new(python())
-        .arg("validate_path.py")
-        .args(["--arm", "ur5", "--scene-file", &format!("{ROOT}/{SCENE}")])
-        .args(["--target", PART])
-        .current_dir(format!("{ROOT}/tools/workspace-ref"))
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child.stdin.take().unwrap().write_all(&out.stdout).unwrap();
-    let checked = child.wait_with_output().unwrap();
-    assert!(
-        checked.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&checked.stdout),
-        String::from_utf8_lossy(&checked.stderr)
+    let scene_file = format!("{ROOT}/{SCENE}");
+    validate(
+        &out,
+        &[
+            "--arm",
+            "ur5",
+            "--scene-file",
+            &scene_file,
+            "--target",
+            PART,
+        ],
+        "into the cavity",
     );
     for from in [BENT_IN_GAP, "B:0.1741,-1.9739,-1.5817,-1.1568,1.5708,0,0,0"] {
         let out = pbt(&[

@@ -201,12 +201,22 @@ pub fn point_cylinder_signed(p: &V3, c0: &V3, c1: &V3, radius: f64) -> f64 {
 
 /// Signed distance from the segment `a → b` to a solid cylinder (see the module docs).
 pub fn segment_cylinder_signed(a: &V3, b: &V3, c0: &V3, c1: &V3, radius: f64) -> f64 {
-    let f = |t: f64| point_cylinder_signed(&(a + (b - a) * t), c0, c1, radius);
+    minimum_on_unit(
+        |t| point_cylinder_signed(&(a + (b - a) * t), c0, c1, radius),
+        1e-13,
+    )
+    .1
+}
+
+/// The minimum of a convex `f` on `[0, 1]` as `(t, f(t))`: golden-section search down to an
+/// interval of `tolerance`, then the ends (where a convex function on a segment often has it).
+/// Distances to a convex set are convex along a line, which is what the callers minimise.
+pub fn minimum_on_unit(f: impl Fn(f64) -> f64, tolerance: f64) -> (f64, f64) {
     let inv_phi = 0.5 * (5f64.sqrt() - 1.0);
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     let (mut x1, mut x2) = (hi - inv_phi * (hi - lo), lo + inv_phi * (hi - lo));
     let (mut f1, mut f2) = (f(x1), f(x2));
-    while hi - lo > 1e-13 {
+    while hi - lo > tolerance.max(1e-15) {
         if f1 <= f2 {
             hi = x2;
             (x2, f2) = (x1, f1);
@@ -219,7 +229,12 @@ pub fn segment_cylinder_signed(a: &V3, b: &V3, c0: &V3, c1: &V3, radius: f64) ->
             f2 = f(x2);
         }
     }
-    f1.min(f2).min(f(0.0)).min(f(1.0))
+    [(x1, f1), (x2, f2), (0.0, f(0.0)), (1.0, f(1.0))]
+        .into_iter()
+        .fold(
+            (0.5, f64::INFINITY),
+            |best, c| if c.1 < best.1 { c } else { best },
+        )
 }
 
 #[cfg(test)]

@@ -40,32 +40,7 @@ fn point_distance(o: &Obstacle, p: &V3) -> f64 {
 /// does inside a hull whose depth is not known).
 pub fn touch(c: &ArmCapsule, capsule: usize, o: &Obstacle, object: usize) -> Option<Touch> {
     let at = |s: f64| c.a + (c.b - c.a) * s;
-    let f = |s: f64| point_distance(o, &at(s));
-    let g = (5f64.sqrt() - 1.0) / 2.0;
-    let (mut lo, mut hi) = (0.0f64, 1.0f64);
-    let (mut x1, mut x2) = (hi - g * (hi - lo), lo + g * (hi - lo));
-    let (mut f1, mut f2) = (f(x1), f(x2));
-    for _ in 0..48 {
-        if f1 <= f2 {
-            hi = x2;
-            (x2, f2) = (x1, f1);
-            x1 = hi - g * (hi - lo);
-            f1 = f(x1);
-        } else {
-            lo = x1;
-            (x1, f1) = (x2, f2);
-            x2 = lo + g * (hi - lo);
-            f2 = f(x2);
-        }
-    }
-    let mut best = (0.5 * (lo + hi), f(0.5 * (lo + hi)));
-    for s in [0.0, 1.0] {
-        let d = f(s);
-        if d < best.1 {
-            best = (s, d);
-        }
-    }
-    let (s, d) = best;
+    let (s, d) = crate::distance::minimum_on_unit(|s| point_distance(o, &at(s)), 1e-10);
     let depth = c.radius - d;
     if depth < 0.0 {
         return None;

@@ -797,8 +797,7 @@ impl World {
 }
 
 /// The midpoint of the closest points of segments `a0 → a1` and `b0 → b1` (where two touching
-/// pieces meet), by a golden-section search over the first (the distance to a segment is convex
-/// along a line).
+/// pieces meet): the distance to a segment is convex along a line.
 fn midpoint_between(
     a0: Vector3<f64>,
     a1: Vector3<f64>,
@@ -806,18 +805,11 @@ fn midpoint_between(
     b1: Vector3<f64>,
 ) -> Vector3<f64> {
     let at = |s: f64| a0 + (a1 - a0) * s;
-    let d = |s: f64| pbt_collision::distance::point_segment_sq(&at(s), &b0, &b1);
-    let g = (5f64.sqrt() - 1.0) / 2.0;
-    let (mut lo, mut hi) = (0.0f64, 1.0f64);
-    for _ in 0..48 {
-        let (x1, x2) = (hi - g * (hi - lo), lo + g * (hi - lo));
-        if d(x1) <= d(x2) {
-            hi = x2;
-        } else {
-            lo = x1;
-        }
-    }
-    let p = at(0.5 * (lo + hi));
+    let (s_a, _) = pbt_collision::distance::minimum_on_unit(
+        |s| pbt_collision::distance::point_segment_sq(&at(s), &b0, &b1),
+        1e-10,
+    );
+    let p = at(s_a);
     let ab = b1 - b0;
     let s = if ab.norm_squared() > 0.0 {
         ((p - b0).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)

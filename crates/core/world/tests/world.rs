@@ -19,6 +19,16 @@ fn world(spec: &ArmSpec) -> World {
     World::new(spec, &[Settings::default()], WorldOptions::default()).unwrap()
 }
 
+/// Module k's motors' setpoints now (what they hold).
+fn setpoints_of(w: &World, k: usize) -> Vec<Setpoint> {
+    w.module(k)
+        .unwrap()
+        .motors
+        .iter()
+        .map(|m| m.command)
+        .collect()
+}
+
 /// Joint torques (φ, θ) module k's motors apply, from their readings: the base motor, and the
 /// drive the clutch couples through its ratio (`k α/θ` each).
 fn joint_torques(w: &mut World, k: usize) -> [f64; 2] {
@@ -117,13 +127,7 @@ fn turning_the_upper_module_pushes_back_on_the_lower_one() {
 fn the_clutch_locks_theta_while_it_switches_then_the_unit_bends() {
     let spec = two_units("PP", [0.0, 0.3, 0.0, 1.0]);
     let mut w = world(&spec);
-    let hold: Vec<Setpoint> = w
-        .module(1)
-        .unwrap()
-        .motors
-        .iter()
-        .map(|m| m.command)
-        .collect();
+    let hold = setpoints_of(&w, 1);
     // Engaging away from θ = 0 is refused with the reason.
     w.command_module(1, &hold, ClutchRequest::Engage).unwrap();
     let m = w.module(1).unwrap();
@@ -219,9 +223,9 @@ fn unpowered_the_passive_arm_keeps_its_energy_when_nothing_dissipates() {
     assert!(((e1 - e0) / e0).abs() < 5e-3, "energy {e0} → {e1}");
 }
 
-#[test]
-fn bending_into_the_wall_is_a_contact_and_stops_the_arm() {
-    // The table scene without its shelf, which the upright arm touches.
+/// The table scene without its shelf (which the upright arm touches), and the front wall's
+/// index among its objects.
+fn table_without_shelf() -> (pbt_scene::Scene, usize) {
     let mut scene = pbt_scene::reference("table").unwrap();
     scene.objects.retain(|o| o.name != "shelf");
     let wall = scene
@@ -229,6 +233,12 @@ fn bending_into_the_wall_is_a_contact_and_stops_the_arm() {
         .iter()
         .position(|o| o.name == "front wall")
         .unwrap();
+    (scene, wall)
+}
+
+#[test]
+fn bending_into_the_wall_is_a_contact_and_stops_the_arm() {
+    let (scene, wall) = table_without_shelf();
     for (phi, hits) in [(0.0, true), (std::f64::consts::PI, false)] {
         let spec = two_units("BB", [phi, 0.0, 0.0, 0.0]);
         let mut w = world(&spec).with_scene(&scene).unwrap();
@@ -283,13 +293,7 @@ fn bending_into_the_wall_is_a_contact_and_stops_the_arm() {
 
 #[test]
 fn with_a_penalty_response_the_wall_pushes_back_and_the_arm_rests_against_it() {
-    let mut scene = pbt_scene::reference("table").unwrap();
-    scene.objects.retain(|o| o.name != "shelf");
-    let wall = scene
-        .objects
-        .iter()
-        .position(|o| o.name == "front wall")
-        .unwrap();
+    let (scene, wall) = table_without_shelf();
     let spec = two_units("BB", [0.0, 0.0, 0.0, 0.0]);
     let (k, c) = (50_000.0, 500.0);
     let options = WorldOptions {
@@ -303,13 +307,7 @@ fn with_a_penalty_response_the_wall_pushes_back_and_the_arm_rests_against_it() {
         .unwrap()
         .with_scene(&scene)
         .unwrap();
-    let hold: Vec<Setpoint> = w
-        .module(1)
-        .unwrap()
-        .motors
-        .iter()
-        .map(|m| m.command)
-        .collect();
+    let hold = setpoints_of(&w, 1);
     let mut set = hold.clone();
     let r_rev = spec.units[0].r_rev;
     for &i in &w.module(1).unwrap().bending.clone() {
@@ -586,13 +584,7 @@ fn closing_on_nothing_holds_nothing() {
 fn setpoints_a_motor_cannot_follow_are_refused_and_the_arm_keeps_holding() {
     let spec = two_units("PP", [0.0, 1.0, 0.0, 1.0]);
     let mut w = world(&spec);
-    let mut set: Vec<Setpoint> = w
-        .module(1)
-        .unwrap()
-        .motors
-        .iter()
-        .map(|m| m.command)
-        .collect();
+    let mut set = setpoints_of(&w, 1);
     set[0].position_rad = f64::NAN;
     let e = w.command_module(1, &set, ClutchRequest::Keep).unwrap_err();
     assert!(e.to_string().contains("motor 0 is not finite"), "{e}");
