@@ -36,6 +36,10 @@ pub enum Command {
     /// MyActuator CAN tools: decode candump/cansend frames, encode requests.
     #[command(subcommand)]
     Can(pbt_myactuator_protocol::cli::CanCommand),
+    /// Dynamixel Protocol 2.0 tools: decode and encode packets, serve simulated servos on a
+    /// pseudo-terminal
+    #[command(subcommand)]
+    Dxl(crate::dxl::DxlCommand),
     /// Bring up the whole arm: drivers, kinematics, dynamics, planner, logger (simulated by default).
     Launch(crate::launch::LaunchArgs),
     /// List the arm's services with type, publishers and subscribers.

@@ -2,6 +2,7 @@
 
 mod args;
 mod driver;
+mod dxl;
 mod ipc;
 mod kin;
 mod launch;
@@ -48,6 +49,7 @@ fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
         C::Driver(c) => driver::driver(&c),
         C::Estop(a) => driver::estop(&a),
         C::Can(c) => driver::can(&c),
+        C::Dxl(c) => dxl::dxl(&c),
         C::TorqueMap(a) => torque::torque_map(&a),
         C::Topics(a) => ipc::topics(&a),
         C::Echo(a) => ipc::echo(&a),

@@ -24,6 +24,7 @@ pub mod control_table;
 pub mod crc;
 mod error;
 mod packet;
+pub mod sim;
 
 pub use error::{DecodeError, IdError};
 pub use packet::{

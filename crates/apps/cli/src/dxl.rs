@@ -1,0 +1,257 @@
+//! `pbt dxl`: Dynamixel Protocol 2.0 from the command line — decode and encode packets, and
+//! serve simulated X-series servos on a pseudo-terminal that any Dynamixel client (ROBOTIS' SDK
+//! included) opens like a USB adapter.
+
+#![allow(unsafe_code)] // the pseudo-terminal and the signal handler are libc calls
+use anyhow::{bail, Context, Result};
+use pbt_dynamixel_protocol::sim::{SimBus, SimServo};
+use pbt_dynamixel_protocol::{control_table::model, decode, encode, Id, Instruction, Packet};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+/// A flag SIGINT and SIGTERM raise, so that the served terminal's link is removed on the way out.
+fn stop_on_signals() -> &'static AtomicBool {
+    let handler: extern "C" fn(libc::c_int) = on_signal;
+    // SAFETY: the handler only stores to an atomic.
+    unsafe {
+        libc::signal(libc::SIGINT, handler as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, handler as libc::sighandler_t);
+    }
+    &STOP
+}
+
+/// `pbt dxl …`.
+#[derive(Debug, clap::Subcommand)]
+pub enum DxlCommand {
+    /// Decode packets given as hex (spaces allowed), one after another.
+    Decode {
+        /// The bytes, e.g. `FF FF FD 00 01 03 00 01 19 4E`.
+        #[arg(required = true)]
+        hex: Vec<String>,
+    },
+    /// Encode an instruction packet (stuffing and CRC included) and print it as hex.
+    Encode {
+        /// `ping`, `read ADDRESS LENGTH`, `write ADDRESS BYTE…`, `action` or `reboot`.
+        #[arg(required = true)]
+        what: Vec<String>,
+        /// The servo (254: broadcast).
+        #[arg(long, default_value_t = 1)]
+        id: u8,
+    },
+    /// Serve simulated servos (factory defaults: IDs 1…N, 57 600 baud) on a pseudo-terminal
+    /// linked at `--port-link`, until Ctrl-C.
+    Sim {
+        /// Where the terminal's path is linked (e.g. /tmp/ttyDXL).
+        #[arg(long)]
+        port_link: PathBuf,
+        /// How many servos, IDs 1…N.
+        #[arg(long, default_value_t = 1)]
+        servos: u8,
+        /// `xm430-w350` or `xl430-w250`.
+        #[arg(long, default_value = "xm430-w350")]
+        model: String,
+        /// Stop after this many seconds (tests).
+        #[arg(long)]
+        seconds: Option<f64>,
+    },
+}
+
+/// Runs `pbt dxl`.
+pub fn dxl(c: &DxlCommand) -> Result<std::process::ExitCode> {
+    match c {
+        DxlCommand::Decode { hex } => {
+            let bytes = parse_hex(&hex.join(" "))?;
+            let mut at = 0;
+            while at < bytes.len() {
+                let (p, n) = decode(&bytes[at..])
+                    .with_context(|| format!("at byte {at} of {}", bytes.len()))?;
+                println!("{}", describe(&p));
+                at += n;
+            }
+        }
+        DxlCommand::Encode { what, id } => {
+            let id = Id::new(*id)?;
+            let num = |s: &String| -> Result<u16> {
+                let v = match s.strip_prefix("0x") {
+                    Some(h) => u16::from_str_radix(h, 16),
+                    None => s.parse(),
+                };
+                v.with_context(|| format!("{s:?} is not a number"))
+            };
+            let instruction = match what[0].as_str() {
+                "ping" => Instruction::Ping,
+                "action" => Instruction::Action,
+                "reboot" => Instruction::Reboot,
+                "read" if what.len() == 3 => Instruction::Read {
+                    address: num(&what[1])?,
+                    length: num(&what[2])?,
+                },
+                "write" if what.len() >= 3 => Instruction::Write {
+                    address: num(&what[1])?,
+                    data: what[2..]
+                        .iter()
+                        .map(|b| num(b).and_then(|v| u8::try_from(v).context("a byte is 0–255")))
+                        .collect::<Result<_>>()?,
+                },
+                other => bail!(
+                    "{other:?}: use `ping`, `read ADDRESS LENGTH`, `write ADDRESS BYTE…`, `action` or `reboot`"
+                ),
+            };
+            let b = encode(&Packet::Instruction { id, instruction });
+            println!("{}", to_hex(&b));
+        }
+        DxlCommand::Sim {
+            port_link,
+            servos,
+            model,
+            seconds,
+        } => sim(port_link, *servos, model, *seconds)?,
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+fn parse_hex(s: &str) -> Result<Vec<u8>> {
+    let digits: String = s.chars().filter(|c| !c.is_whitespace()).collect();
+    if digits.len() % 2 != 0 {
+        bail!("an odd number of hex digits");
+    }
+    (0..digits.len() / 2)
+        .map(|i| {
+            u8::from_str_radix(&digits[2 * i..2 * i + 2], 16)
+                .with_context(|| format!("{:?} is not hex", &digits[2 * i..2 * i + 2]))
+        })
+        .collect()
+}
+
+fn to_hex(b: &[u8]) -> String {
+    b.iter()
+        .map(|x| format!("{x:02X}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn describe(p: &Packet) -> String {
+    match p {
+        Packet::Instruction { id, instruction } => {
+            format!("instruction to {}: {instruction:?}", id.get())
+        }
+        Packet::Status { id, error, params } => format!(
+            "status from {}: error {:?}{}, params [{}]",
+            id.get(),
+            error.kind,
+            if error.alert { " (alert)" } else { "" },
+            to_hex(params)
+        ),
+    }
+}
+
+/// A pseudo-terminal's master and its slave's path.
+fn open_pty() -> Result<(OwnedFd, PathBuf)> {
+    // SAFETY: plain libc calls on a descriptor we own; ptsname_r writes into our buffer.
+    unsafe {
+        let fd = libc::posix_openpt(libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK);
+        if fd < 0 {
+            bail!("posix_openpt: {}", std::io::Error::last_os_error());
+        }
+        let master = OwnedFd::from_raw_fd(fd);
+        if libc::grantpt(fd) != 0 || libc::unlockpt(fd) != 0 {
+            bail!("grantpt/unlockpt: {}", std::io::Error::last_os_error());
+        }
+        let mut name = [0 as libc::c_char; 128];
+        if libc::ptsname_r(fd, name.as_mut_ptr(), name.len()) != 0 {
+            bail!("ptsname_r: {}", std::io::Error::last_os_error());
+        }
+        let path = std::ffi::CStr::from_ptr(name.as_ptr())
+            .to_string_lossy()
+            .into_owned();
+        // Raw mode on the slave, so that no byte is translated or echoed before a client sets
+        // its own.
+        let slave = libc::open(name.as_ptr(), libc::O_RDWR | libc::O_NOCTTY);
+        if slave >= 0 {
+            let mut t: libc::termios = std::mem::zeroed();
+            if libc::tcgetattr(slave, &mut t) == 0 {
+                libc::cfmakeraw(&mut t);
+                libc::tcsetattr(slave, libc::TCSANOW, &t);
+            }
+            libc::close(slave);
+        }
+        Ok((master, PathBuf::from(path)))
+    }
+}
+
+fn sim(link: &PathBuf, servos: u8, model_name: &str, seconds: Option<f64>) -> Result<()> {
+    let m = match model_name.to_ascii_lowercase().as_str() {
+        "xm430-w350" => model::XM430_W350,
+        "xl430-w250" => model::XL430_W250,
+        other => bail!("model {other:?}: xm430-w350 or xl430-w250"),
+    };
+    if servos == 0 || servos > 252 {
+        bail!("--servos must be 1–252");
+    }
+    let mut bus = SimBus::new();
+    for i in 1..=servos {
+        bus.add(SimServo::new(m, Id::new(i)?, 2048).expect("a known model"));
+    }
+    let (master, path) = open_pty()?;
+    let _ = std::fs::remove_file(link);
+    std::os::unix::fs::symlink(&path, link)
+        .with_context(|| format!("linking {} to {}", link.display(), path.display()))?;
+    println!(
+        "pbt dxl sim: {servos} {model_name} servo(s), IDs 1–{servos}, on {} (linked at {})",
+        path.display(),
+        link.display()
+    );
+    let stop = stop_on_signals();
+    let started = Instant::now();
+    let mut last = Instant::now();
+    let mut buf = [0u8; 4096];
+    let fd = master.as_raw_fd();
+    let result = loop {
+        if stop.load(Ordering::Relaxed)
+            || seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s)
+        {
+            break Ok(());
+        }
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one pollfd of ours, then a read into our buffer.
+        let n = unsafe {
+            libc::poll(&mut pfd, 1, 1);
+            libc::read(fd, buf.as_mut_ptr().cast(), buf.len())
+        };
+        let now = Instant::now();
+        bus.advance(now.duration_since(last).as_secs_f64());
+        last = now;
+        if n > 0 {
+            let out = bus.receive(&buf[..n as usize]);
+            let mut at = 0;
+            while at < out.len() {
+                // SAFETY: writing our bytes to our descriptor.
+                let w = unsafe { libc::write(fd, out[at..].as_ptr().cast(), out.len() - at) };
+                if w < 0 {
+                    let e = std::io::Error::last_os_error();
+                    if e.kind() == std::io::ErrorKind::WouldBlock {
+                        std::thread::sleep(Duration::from_micros(100));
+                        continue;
+                    }
+                    break;
+                }
+                at += w as usize;
+            }
+        }
+    };
+    let _ = std::fs::remove_file(link);
+    println!("pbt dxl sim: {} instruction packet(s) handled", bus.handled);
+    result
+}
