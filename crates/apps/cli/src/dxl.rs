@@ -46,6 +46,46 @@ pub enum DxlCommand {
         #[arg(long, default_value_t = 1)]
         id: u8,
     },
+    /// Find the servos on a port: a broadcast PING at each of the usual baud rates.
+    Scan {
+        /// The serial port (a U2D2's /dev/ttyUSB0, or `pbt dxl sim`'s link).
+        #[arg(long)]
+        port: PathBuf,
+        /// Baud rates to try. By default, 57 600, 115 200, 1, 2, 3 and 4 Mbit/s.
+        #[arg(long, value_delimiter = ',')]
+        baud: Option<Vec<u32>>,
+    },
+    /// Read a control-table item (by address or by name, e.g. `present_position`).
+    Read {
+        /// The serial port.
+        #[arg(long)]
+        port: PathBuf,
+        /// Baud rate.
+        #[arg(long, default_value_t = 57_600)]
+        baud: u32,
+        /// The servo.
+        #[arg(long, default_value_t = 1)]
+        id: u8,
+        /// Address or item name.
+        item: String,
+    },
+    /// Write a control-table item (by address or by name) and print the servo's answer.
+    Write {
+        /// The serial port.
+        #[arg(long)]
+        port: PathBuf,
+        /// Baud rate.
+        #[arg(long, default_value_t = 57_600)]
+        baud: u32,
+        /// The servo.
+        #[arg(long, default_value_t = 1)]
+        id: u8,
+        /// Address or item name.
+        item: String,
+        /// The raw value.
+        #[arg(allow_hyphen_values = true)]
+        value: i64,
+    },
     /// Serve simulated servos (factory defaults: IDs 1…N, 57 600 baud) on a pseudo-terminal
     /// linked at `--port-link`, until Ctrl-C.
     Sim {
@@ -114,8 +154,222 @@ pub fn dxl(c: &DxlCommand) -> Result<std::process::ExitCode> {
             model,
             seconds,
         } => sim(port_link, *servos, model, *seconds)?,
+        DxlCommand::Scan { port, baud } => {
+            let bauds = baud.clone().unwrap_or_else(|| {
+                vec![57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000]
+            });
+            let mut found = 0;
+            for b in bauds {
+                let mut p = Serial::open(port, b)?;
+                let answers = p.ask(
+                    &Packet::Instruction {
+                        id: pbt_dynamixel_protocol::BROADCAST,
+                        instruction: Instruction::Ping,
+                    },
+                    253,
+                )?;
+                for a in answers {
+                    if let Packet::Status { id, params, .. } = a {
+                        let model = params
+                            .get(..2)
+                            .map_or(0, |m| u16::from_le_bytes([m[0], m[1]]));
+                        let name = match model {
+                            model::XM430_W350 => "XM430-W350",
+                            model::XL430_W250 => "XL430-W250",
+                            _ => "?",
+                        };
+                        println!(
+                            "{b} baud: ID {} model {model} ({name}) firmware {}",
+                            id.get(),
+                            params.get(2).copied().unwrap_or(0)
+                        );
+                        found += 1;
+                    }
+                }
+            }
+            if found == 0 {
+                bail!("no servo answered on {}", port.display());
+            }
+        }
+        DxlCommand::Read {
+            port,
+            baud,
+            id,
+            item,
+        } => {
+            let mut p = Serial::open(port, *baud)?;
+            let (m, it) = item_of(&mut p, *id, item)?;
+            let answer = p.ask_one(
+                *id,
+                Instruction::Read {
+                    address: it.address,
+                    length: u16::from(it.size),
+                },
+            )?;
+            let raw = it.raw(&answer).context("a short answer")?;
+            println!(
+                "ID {id} ({m}) {} = {raw}{}",
+                it.name,
+                if it.unit.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({:.4} {})", it.to_unit(raw), it.unit)
+                }
+            );
+        }
+        DxlCommand::Write {
+            port,
+            baud,
+            id,
+            item,
+            value,
+        } => {
+            let mut p = Serial::open(port, *baud)?;
+            let (_, it) = item_of(&mut p, *id, item)?;
+            let data = it
+                .bytes(*value)
+                .with_context(|| format!("{value} does not fit {} ({} bytes)", it.name, it.size))?;
+            p.ask_one(
+                *id,
+                Instruction::Write {
+                    address: it.address,
+                    data,
+                },
+            )?;
+            println!("ID {id} {} ← {value}: ok", it.name);
+        }
     }
     Ok(std::process::ExitCode::SUCCESS)
+}
+
+/// The servo's model and the control-table item `name` (an address or a name, `_` for space).
+fn item_of(
+    p: &mut Serial,
+    id: u8,
+    name: &str,
+) -> Result<(u16, pbt_dynamixel_protocol::control_table::Item)> {
+    let m = p.ask_one(id, Instruction::Ping)?;
+    let model_number = u16::from_le_bytes([m[0], m[1]]);
+    let table = pbt_dynamixel_protocol::control_table::table(model_number)
+        .with_context(|| format!("model {model_number} is not an XM430-W350 or XL430-W250"))?;
+    let wanted = name.replace('_', " ");
+    let item = match name.parse::<u16>() {
+        Ok(a) => table.iter().find(|i| i.address == a),
+        Err(_) => table.iter().find(|i| i.name.eq_ignore_ascii_case(&wanted)),
+    };
+    let item = item.copied().with_context(|| {
+        format!(
+            "model {model_number} has no item {name:?} (see pbt_dynamixel_protocol::control_table)"
+        )
+    })?;
+    Ok((model_number, item))
+}
+
+/// A serial port in raw mode at a baud rate, for the request-answer exchanges of the CLI.
+struct Serial {
+    fd: OwnedFd,
+    decoder: pbt_dynamixel_protocol::Decoder,
+}
+
+impl Serial {
+    fn open(path: &std::path::Path, baud: u32) -> Result<Serial> {
+        let speed = match baud {
+            57_600 => libc::B57600,
+            115_200 => libc::B115200,
+            1_000_000 => libc::B1000000,
+            2_000_000 => libc::B2000000,
+            3_000_000 => libc::B3000000,
+            4_000_000 => libc::B4000000,
+            other => {
+                bail!("baud rate {other}: use 57600, 115200, 1000000, 2000000, 3000000 or 4000000")
+            }
+        };
+        let c = std::ffi::CString::new(path.as_os_str().as_encoded_bytes())?;
+        // SAFETY: open and termios calls on a descriptor we own.
+        unsafe {
+            let fd = libc::open(c.as_ptr(), libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK);
+            if fd < 0 {
+                bail!("{}: {}", path.display(), std::io::Error::last_os_error());
+            }
+            let fd = OwnedFd::from_raw_fd(fd);
+            let mut t: libc::termios = std::mem::zeroed();
+            if libc::tcgetattr(fd.as_raw_fd(), &mut t) != 0 {
+                bail!(
+                    "{}: not a terminal: {}",
+                    path.display(),
+                    std::io::Error::last_os_error()
+                );
+            }
+            libc::cfmakeraw(&mut t);
+            libc::cfsetspeed(&mut t, speed);
+            libc::tcsetattr(fd.as_raw_fd(), libc::TCSANOW, &t);
+            libc::tcflush(fd.as_raw_fd(), libc::TCIOFLUSH);
+            Ok(Serial {
+                fd,
+                decoder: pbt_dynamixel_protocol::Decoder::new(),
+            })
+        }
+    }
+
+    /// Sends `p` and collects up to `most` status packets until the line is quiet for 20 ms.
+    fn ask(&mut self, p: &Packet, most: usize) -> Result<Vec<Packet>> {
+        let bytes = encode(p);
+        // SAFETY: writing our bytes to our descriptor.
+        let w = unsafe { libc::write(self.fd.as_raw_fd(), bytes.as_ptr().cast(), bytes.len()) };
+        if w != bytes.len() as isize {
+            bail!("write: {}", std::io::Error::last_os_error());
+        }
+        let mut out = Vec::new();
+        let mut buf = [0u8; 1024];
+        let mut quiet_since = Instant::now();
+        while out.len() < most && quiet_since.elapsed() < Duration::from_millis(20) {
+            let mut pfd = libc::pollfd {
+                fd: self.fd.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            // SAFETY: one pollfd of ours, then a read into our buffer.
+            let n = unsafe {
+                libc::poll(&mut pfd, 1, 2);
+                libc::read(self.fd.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len())
+            };
+            if n > 0 {
+                quiet_since = Instant::now();
+                self.decoder.push(&buf[..n as usize]);
+                while let Some(r) = self.decoder.next_packet() {
+                    if let Ok(s @ Packet::Status { .. }) = r {
+                        out.push(s);
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// One servo's answer to `instruction`: its parameters, or its error as an error.
+    fn ask_one(&mut self, id: u8, instruction: Instruction) -> Result<Vec<u8>> {
+        let name = instruction.name();
+        let answers = self.ask(
+            &Packet::Instruction {
+                id: Id::new(id)?,
+                instruction,
+            },
+            1,
+        )?;
+        match answers.into_iter().next() {
+            Some(Packet::Status { error, params, .. }) if error.kind.is_none() => Ok(params),
+            Some(Packet::Status { error, .. }) => bail!(
+                "ID {id} answered {name} with {:?}{}",
+                error.kind,
+                if error.alert {
+                    " (hardware alert: read Hardware Error Status, 70)"
+                } else {
+                    ""
+                }
+            ),
+            _ => bail!("ID {id} did not answer {name} within 20 ms"),
+        }
+    }
 }
 
 fn parse_hex(s: &str) -> Result<Vec<u8>> {

@@ -90,6 +90,42 @@ fn the_official_sdk_drives_simulated_servos_on_a_pseudo_terminal() {
     );
     assert_eq!(v["sync_write"], 0, "{v}");
     assert_eq!(v["sync_read"], serde_json::json!([0, 1500, 2500]), "{v}");
+    // Our own client on the same terminal: scan, read and write by item name or address.
+    let pbt = |args: &[&str]| {
+        let out = Command::new(PBT)
+            .arg("dxl")
+            .args(args)
+            .args(["--port", link.to_str().unwrap()])
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            ),
+        )
+    };
+    let (ok, said) = pbt(&["scan", "--baud", "57600"]);
+    assert!(ok, "{said}");
+    assert!(
+        said.contains("57600 baud: ID 1 model 1020 (XM430-W350) firmware 46")
+            && said.contains("57600 baud: ID 2 model 1020"),
+        "{said}"
+    );
+    let (ok, said) = pbt(&["read", "--id", "2", "present_position"]);
+    assert!(
+        ok && said.contains("Present Position = 2500 (3.8350 rad)"),
+        "{said}"
+    );
+    let (ok, said) = pbt(&["write", "--id", "2", "116", "9000"]);
+    assert!(
+        !ok && said.contains("ID 2 answered WRITE with Some(DataLimit)"),
+        "{said}"
+    );
+    let (ok, said) = pbt(&["read", "--id", "9", "132"]);
+    assert!(!ok && said.contains("ID 9 did not answer PING"), "{said}");
     // SIGTERM ends it in order: the link goes, the count is printed.
     // SAFETY: signalling our own child.
     #[allow(unsafe_code)]
