@@ -57,29 +57,15 @@ pub enum DxlCommand {
     },
     /// Read a control-table item (by address or by name, e.g. `present_position`).
     Read {
-        /// The serial port.
-        #[arg(long)]
-        port: PathBuf,
-        /// Baud rate.
-        #[arg(long, default_value_t = 57_600)]
-        baud: u32,
-        /// The servo.
-        #[arg(long, default_value_t = 1)]
-        id: u8,
+        #[command(flatten)]
+        servo: ServoArgs,
         /// Address or item name.
         item: String,
     },
     /// Write a control-table item (by address or by name) and print the servo's answer.
     Write {
-        /// The serial port.
-        #[arg(long)]
-        port: PathBuf,
-        /// Baud rate.
-        #[arg(long, default_value_t = 57_600)]
-        baud: u32,
-        /// The servo.
-        #[arg(long, default_value_t = 1)]
-        id: u8,
+        #[command(flatten)]
+        servo: ServoArgs,
         /// Address or item name.
         item: String,
         /// The raw value.
@@ -102,6 +88,20 @@ pub enum DxlCommand {
         #[arg(long)]
         seconds: Option<f64>,
     },
+}
+
+/// One servo on a serial port.
+#[derive(Debug, clap::Args)]
+pub struct ServoArgs {
+    /// The serial port (a U2D2's /dev/ttyUSB0, or `pbt dxl sim`'s link).
+    #[arg(long)]
+    port: PathBuf,
+    /// Baud rate.
+    #[arg(long, default_value_t = 57_600)]
+    baud: u32,
+    /// The servo.
+    #[arg(long, default_value_t = 1)]
+    id: u8,
 }
 
 /// Runs `pbt dxl`.
@@ -191,13 +191,8 @@ pub fn dxl(c: &DxlCommand) -> Result<std::process::ExitCode> {
                 bail!("no servo answered on {}", port.display());
             }
         }
-        DxlCommand::Read {
-            port,
-            baud,
-            id,
-            item,
-        } => {
-            let mut p = Serial::open(port, *baud)?;
+        DxlCommand::Read { servo, item } => {
+            let (mut p, id) = (Serial::open(&servo.port, servo.baud)?, &servo.id);
             let (m, it) = item_of(&mut p, *id, item)?;
             let answer = p.ask_one(
                 *id,
@@ -217,14 +212,8 @@ pub fn dxl(c: &DxlCommand) -> Result<std::process::ExitCode> {
                 }
             );
         }
-        DxlCommand::Write {
-            port,
-            baud,
-            id,
-            item,
-            value,
-        } => {
-            let mut p = Serial::open(port, *baud)?;
+        DxlCommand::Write { servo, item, value } => {
+            let (mut p, id) = (Serial::open(&servo.port, servo.baud)?, &servo.id);
             let (_, it) = item_of(&mut p, *id, item)?;
             let data = it
                 .bytes(*value)

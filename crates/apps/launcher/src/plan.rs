@@ -39,14 +39,16 @@ pub fn required_packages(spec: &ArmSpec) -> Vec<String> {
 /// them is told to run alone (`world = "off"`, `[sim] world = "off"`). A mixed arm's
 /// simulated modules run alone.
 pub fn world_serves(spec: &ArmSpec) -> bool {
+    fn text(v: Option<&toml::Value>) -> Option<&str> {
+        v.and_then(toml::Value::as_str)
+    }
     spec.units.iter().all(|u| {
         let c = &u.driver.config;
-        let str_at = |v: Option<&toml::Value>| v.and_then(|v| v.as_str().map(str::to_string));
         match u.driver.plugin.as_str() {
-            "sim" => str_at(c.get("world")).as_deref() != Some("off"),
+            "sim" => text(c.get("world")) != Some("off"),
             "myactuator-can" => {
-                str_at(c.get("interface")).as_deref() == Some("sim")
-                    && str_at(c.get("sim").and_then(|s| s.get("world"))).as_deref() != Some("off")
+                text(c.get("interface")) == Some("sim")
+                    && text(c.get("sim").and_then(|s| s.get("world"))) != Some("off")
             }
             _ => false,
         }

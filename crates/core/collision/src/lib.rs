@@ -39,8 +39,8 @@ pub use capsules::{ArmCapsule, Piece, PieceKind, ScissorModel};
 pub use error::CollisionError;
 pub use ik::{ClearIkError, ClearIkOptions, ClearSolution, UNIT_SEEDS};
 pub use model::{
-    Checker, Clearance, CollisionModel, Contact, ModelOptions, SelfClearance, SelfContact, Survey,
-    UR5_LINK_RADII,
+    Checker, CheckerBuffers, Clearance, CollisionModel, Contact, ModelOptions, SelfClearance,
+    SelfContact, Survey, UR5_LINK_RADII,
 };
 pub use obstacle::Obstacle;
 pub use touch::Touch;

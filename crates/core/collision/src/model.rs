@@ -170,10 +170,19 @@ impl CollisionModel {
     /// A checker with its own buffers; one per thread.
     pub fn checker(&self) -> Checker<'_> {
         let n = self.arm.spec().n_units();
-        Checker {
-            model: self,
+        self.checker_with(CheckerBuffers {
             frames: Vec::with_capacity(8 * n + 8),
             capsules: Vec::with_capacity(5 * n + 7),
+        })
+    }
+
+    /// A checker on buffers kept from an earlier one ([`Checker::into_buffers`]), so that a
+    /// caller stepping every millisecond allocates nothing.
+    pub fn checker_with(&self, buffers: CheckerBuffers) -> Checker<'_> {
+        Checker {
+            model: self,
+            frames: buffers.frames,
+            capsules: buffers.capsules,
         }
     }
 
@@ -189,6 +198,13 @@ impl CollisionModel {
     }
 }
 
+/// A [`Checker`]'s buffers, kept between checkers ([`CollisionModel::checker_with`]).
+#[derive(Debug, Clone, Default)]
+pub struct CheckerBuffers {
+    frames: Vec<NamedFrame>,
+    capsules: Vec<ArmCapsule>,
+}
+
 /// Runs queries on a [`CollisionModel`] without allocating: it keeps the frames and capsules of
 /// the last configuration in buffers that grow once.
 #[derive(Debug, Clone)]
@@ -202,6 +218,14 @@ impl<'m> Checker<'m> {
     /// The model it queries.
     pub fn model(&self) -> &'m CollisionModel {
         self.model
+    }
+
+    /// Its buffers, for the next checker ([`CollisionModel::checker_with`]).
+    pub fn into_buffers(self) -> CheckerBuffers {
+        CheckerBuffers {
+            frames: self.frames,
+            capsules: self.capsules,
+        }
     }
 
     /// The arm's capsules at `q` (base to tip), for drawing and other checks.

@@ -77,6 +77,11 @@ pub enum ModeStringError {
 impl ModeString {
     /// Builds a mode string from modes; fails when empty or longer than [`MAX_UNITS`].
     pub fn new(modes: Vec<Mode>) -> Result<Self, ModeStringError> {
+        Self::from_slice(&modes)
+    }
+
+    /// [`ModeString::new`] from a slice, without allocating (a control loop's use).
+    pub fn from_slice(modes: &[Mode]) -> Result<Self, ModeStringError> {
         if modes.is_empty() {
             return Err(ModeStringError::Empty);
         }
@@ -87,7 +92,7 @@ impl ModeString {
             });
         }
         let mut fixed = [Mode::Prismatic; MAX_UNITS];
-        fixed[..modes.len()].copy_from_slice(&modes);
+        fixed[..modes.len()].copy_from_slice(modes);
         Ok(Self {
             modes: fixed,
             len: modes.len() as u8,
@@ -151,17 +156,17 @@ impl ModeString {
 
     /// Inverse of [`ModeString::to_bits`] for `n` units.
     pub fn from_bits(bits: u8, n: usize) -> Result<Self, ModeStringError> {
-        Self::new(
-            (0..n)
-                .map(|i| {
-                    if bits >> i & 1 == 1 {
-                        Mode::Bending
-                    } else {
-                        Mode::Prismatic
-                    }
-                })
-                .collect(),
-        )
+        if n > MAX_UNITS {
+            // The error names the length.
+            return Self::new(vec![Mode::Prismatic; n]);
+        }
+        let mut modes = [Mode::Prismatic; MAX_UNITS];
+        for (i, m) in modes.iter_mut().enumerate().take(n) {
+            if bits >> i & 1 == 1 {
+                *m = Mode::Bending;
+            }
+        }
+        Self::from_slice(&modes[..n])
     }
 }
 

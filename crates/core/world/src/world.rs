@@ -177,6 +177,8 @@ pub struct World {
     contacts: Vec<WorldContact>,
     touches: Vec<Touch>,
     contact_tau: Vec<f64>,
+    checker_buffers: pbt_collision::CheckerBuffers,
+    shifted: Vec<f64>,
     stopped: bool,
     arm: pbt_kinematics::Arm,
     base_payload: f64,
@@ -291,6 +293,8 @@ impl World {
             contacts: Vec::new(),
             touches: Vec::new(),
             contact_tau: vec![0.0; dof],
+            checker_buffers: Default::default(),
+            shifted: vec![0.0; dof],
             stopped: false,
             tau: vec![0.0; dof],
             armature: vec![0.0; dof],
@@ -361,11 +365,10 @@ impl World {
     }
 
     fn update_gripper(&mut self, dt: f64) -> Result<(), WorldError> {
+        let modes = self.modes();
         let Some((spec, st)) = &mut self.gripper else {
             return Ok(());
         };
-        let modes = ModeString::new(self.modules.iter().map(ModuleSim::mode).collect())
-            .expect("a world has 1 to MAX_UNITS modules");
         let ee = self.arm.ee(&self.q, &modes)?;
         let mut payload_changed = false;
         if let Some(i) = st.held {
@@ -439,7 +442,11 @@ impl World {
 
     /// The modes the clutches give now.
     pub fn modes(&self) -> ModeString {
-        ModeString::new(self.modules.iter().map(ModuleSim::mode).collect())
+        let mut modes = [Mode::Prismatic; pbt_model::MAX_UNITS];
+        for (m, module) in modes.iter_mut().zip(&self.modules) {
+            *m = module.mode();
+        }
+        ModeString::from_slice(&modes[..self.modules.len()])
             .expect("a world has 1 to MAX_UNITS modules")
     }
 
@@ -713,12 +720,41 @@ impl World {
     fn check_contacts(&mut self) -> Result<(), WorldError> {
         self.contacts.clear();
         self.contact_tau.fill(0.0);
-        let Some(model) = &self.collision else {
+        // The model is moved out while its checker runs (a move, no allocation), so that the
+        // checker's buffers and the world's scratch can be used together.
+        let Some(model) = self.collision.take() else {
             return Ok(());
         };
         let modes = self.modes();
-        let mut checker = model.checker();
-        checker.touches_all(&self.q, &modes, &mut self.touches)?;
+        let mut checker = model.checker_with(std::mem::take(&mut self.checker_buffers));
+        let found = self.find_contacts(&mut checker, &modes);
+        self.checker_buffers = checker.into_buffers();
+        self.collision = Some(model);
+        found?;
+        if !self.contacts.is_empty()
+            && self.options.contact == ContactResponse::Stop
+            && !self.stopped
+        {
+            self.stopped = true;
+            self.qd.fill(0.0);
+            self.sync_motors();
+            for m in &mut self.modules {
+                m.hold_here();
+            }
+            for m in &mut self.host {
+                m.hold_here();
+            }
+        }
+        Ok(())
+    }
+
+    /// The contacts at the current state (and, for a penalty response, their torques).
+    fn find_contacts(
+        &mut self,
+        checker: &mut pbt_collision::Checker<'_>,
+        modes: &ModeString,
+    ) -> Result<(), WorldError> {
+        checker.touches_all(&self.q, modes, &mut self.touches)?;
         for t in &self.touches {
             self.contacts.push(WorldContact {
                 piece: t.piece,
@@ -728,9 +764,9 @@ impl World {
                 force: Vector3::zeros(),
             });
         }
-        if let Some(c) = checker.self_clearance(&self.q, &modes)? {
+        if let Some(c) = checker.self_clearance(&self.q, modes)? {
             if c.distance <= 0.0 {
-                let caps = checker.capsules(&self.q, &modes)?;
+                let caps = checker.capsules(&self.q, modes)?;
                 let find = |p: Piece| caps.iter().find(|k| k.piece == p);
                 let point = match (find(c.a), find(c.b)) {
                     (Some(a), Some(b)) => midpoint_between(a.a, a.b, b.a, b.b),
@@ -751,20 +787,20 @@ impl World {
         } = self.options.contact
         {
             let n = self.q.len();
-            let mut shifted = self.q.clone();
+            self.shifted.copy_from_slice(&self.q);
             for (ti, t) in self.touches.iter().enumerate() {
                 // The Jacobian of the touching point (carried by its piece), by differences.
                 let axis = |caps: &[pbt_collision::ArmCapsule]| {
                     let c = &caps[t.capsule];
                     c.a + (c.b - c.a) * t.along
                 };
-                let p0 = axis(checker.capsules(&self.q, &modes)?);
+                let p0 = axis(checker.capsules(&self.q, modes)?);
                 let eps = 1e-7;
                 let mut jac = [Vector3::zeros(); pbt_model::MAX_UNITS * 2 + 6];
-                for j in 0..n {
-                    shifted[j] = self.q[j] + eps;
-                    jac[j] = (axis(checker.capsules(&shifted, &modes)?) - p0) / eps;
-                    shifted[j] = self.q[j];
+                for (j, col) in jac.iter_mut().enumerate().take(n) {
+                    self.shifted[j] = self.q[j] + eps;
+                    *col = (axis(checker.capsules(&self.shifted, modes)?) - p0) / eps;
+                    self.shifted[j] = self.q[j];
                 }
                 let v_n: f64 = (0..n).map(|j| jac[j].dot(&t.normal) * self.qd[j]).sum();
                 let push = (k * t.depth - damping * v_n).max(0.0);
@@ -776,20 +812,6 @@ impl World {
                     }
                 }
                 self.contacts[ti].force = force;
-            }
-        }
-        if !self.contacts.is_empty()
-            && self.options.contact == ContactResponse::Stop
-            && !self.stopped
-        {
-            self.stopped = true;
-            self.qd.fill(0.0);
-            self.sync_motors();
-            for m in &mut self.modules {
-                m.hold_here();
-            }
-            for m in &mut self.host {
-                m.hold_here();
             }
         }
         Ok(())

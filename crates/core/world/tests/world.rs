@@ -101,13 +101,7 @@ fn turning_the_upper_module_pushes_back_on_the_lower_one() {
     }
     let standing = joint_torques(&mut w, 1)[0].abs();
     let m2 = w.module(2).unwrap().motors.len();
-    let mut set: Vec<Setpoint> = w
-        .module(2)
-        .unwrap()
-        .motors
-        .iter()
-        .map(|m| m.command)
-        .collect();
+    let mut set = setpoints_of(&w, 2);
     set[0].position_rad = 1.0;
     w.command_module(2, &set[..m2], ClutchRequest::Keep)
         .unwrap();
@@ -242,13 +236,7 @@ fn bending_into_the_wall_is_a_contact_and_stops_the_arm() {
     for (phi, hits) in [(0.0, true), (std::f64::consts::PI, false)] {
         let spec = two_units("BB", [phi, 0.0, 0.0, 0.0]);
         let mut w = world(&spec).with_scene(&scene).unwrap();
-        let mut set: Vec<Setpoint> = w
-            .module(1)
-            .unwrap()
-            .motors
-            .iter()
-            .map(|m| m.command)
-            .collect();
+        let mut set = setpoints_of(&w, 1);
         let r_rev = spec.units[0].r_rev;
         for &i in &w.module(1).unwrap().bending.clone() {
             set[i].position_rad = r_rev * 1.5;
@@ -527,13 +515,7 @@ fn a_grasp_loads_the_arm_carries_the_bottle_and_a_release_sets_it_on_the_table()
     // Bend unit 2: the bottle goes along with the tool, at the grip it was taken with.
     let grip = w.movables()[0].center() - arm.ee(w.q(), &w.modes()).unwrap();
     assert!(grip.norm() < 0.03, "taken within reach: {grip:?}");
-    let mut set: Vec<Setpoint> = w
-        .module(2)
-        .unwrap()
-        .motors
-        .iter()
-        .map(|m| m.command)
-        .collect();
+    let mut set = setpoints_of(&w, 2);
     let r_rev = spec.units[1].r_rev;
     for &i in &w.module(2).unwrap().bending.clone() {
         set[i].position_rad = r_rev * 0.8;

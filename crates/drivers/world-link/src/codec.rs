@@ -204,6 +204,17 @@ fn read_state(r: &mut Reader<'_>, n: usize, out: &mut State) -> Result<(), LinkE
 /// another kind of datagram (then `out` is unchanged).
 pub fn decode_state_into(bytes: &[u8], out: &mut State) -> Result<bool, LinkError> {
     let mut r = Reader { b: bytes, at: 0 };
+    let (kind, module, n) = read_header(&mut r)?;
+    if kind != KIND_STATE {
+        return Ok(false);
+    }
+    out.module = module;
+    read_state(&mut r, n, out)?;
+    Ok(true)
+}
+
+/// The common head of every datagram: magic, version, then (kind, module, motor count).
+fn read_header(r: &mut Reader<'_>) -> Result<(u8, u16, usize), LinkError> {
     if r.take(2)? != b"PW" {
         return Err(LinkError::Malformed("not a world-link datagram"));
     }
@@ -214,18 +225,14 @@ pub fn decode_state_into(bytes: &[u8], out: &mut State) -> Result<bool, LinkErro
             want: VERSION,
         });
     }
-    if r.u8()? != KIND_STATE {
-        return Ok(false);
-    }
+    let kind = r.u8()?;
     let module = u16::from_le_bytes(r.take(2)?.try_into().expect("2 bytes"));
     let n = usize::from(r.u8()?);
     r.u8()?;
     if n > MAX_MOTORS {
         return Err(LinkError::Malformed("more motors than a module has"));
     }
-    out.module = module;
-    read_state(&mut r, n, out)?;
-    Ok(true)
+    Ok((kind, module, n))
 }
 
 struct Reader<'a> {
@@ -270,23 +277,7 @@ impl Reader<'_> {
 /// Decodes one datagram; refuses another version, an unknown kind, a short or long datagram.
 pub fn decode(bytes: &[u8]) -> Result<Datagram, LinkError> {
     let mut r = Reader { b: bytes, at: 0 };
-    if r.take(2)? != b"PW" {
-        return Err(LinkError::Malformed("not a world-link datagram"));
-    }
-    let version = r.u8()?;
-    if version != VERSION {
-        return Err(LinkError::Version {
-            got: version,
-            want: VERSION,
-        });
-    }
-    let kind = r.u8()?;
-    let module = u16::from_le_bytes(r.take(2)?.try_into().expect("2 bytes"));
-    let n = usize::from(r.u8()?);
-    r.u8()?;
-    if n > MAX_MOTORS {
-        return Err(LinkError::Malformed("more motors than a module has"));
-    }
+    let (kind, module, n) = read_header(&mut r)?;
     let d = match kind {
         KIND_HELLO => Datagram::Hello { module },
         KIND_COMMAND => {

@@ -72,17 +72,18 @@ impl WorldView {
             }
         }
         // Contacts: logged when the pairs change or a depth changes by a millimetre.
-        let now: Vec<(String, i64)> = w
-            .contacts()
-            .iter()
-            .map(|c| {
-                (
-                    c.pair.as_str().to_string(),
-                    (c.depth_m * 1e3).round() as i64,
-                )
-            })
-            .collect();
-        if now != self.contacts {
+        let mm = |d: f64| (d * 1e3).round() as i64;
+        let same = w.contacts().len() == self.contacts.len()
+            && w.contacts()
+                .iter()
+                .zip(&self.contacts)
+                .all(|(c, (pair, depth))| c.pair.as_str() == pair && mm(c.depth_m) == *depth);
+        if !same {
+            let now: Vec<(String, i64)> = w
+                .contacts()
+                .iter()
+                .map(|c| (c.pair.as_str().to_string(), mm(c.depth_m)))
+                .collect();
             let n = w.contacts().len();
             let points: Vec<[f32; 3]> = w
                 .contacts()
