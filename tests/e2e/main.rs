@@ -851,12 +851,12 @@ fn the_default_demo_grasps_places_and_folds_and_a_grasp_on_nothing_or_a_place_in
     assert_ne!(code, 0, "{out}");
     assert!(out.contains("task: 4/5 steps"), "{out}");
     // Nothing under it there: it fell to the floor, 258 mm below the place.
+    let rest = rest_point(&out, "step 5: bottle came to rest at (");
     assert!(
-        out.contains(
-            "step 5: bottle came to rest at (-0.330, 0.000, 0.000), 258 mm from the place"
-        ),
-        "{out}"
+        (rest[0] + 0.33).abs() < 0.002 && rest[1].abs() < 0.002 && rest[2].abs() < 1e-9,
+        "on the floor under the place: {rest:?}: {out}"
     );
+    assert!(out.contains("258 mm from the place"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
     let ns = namespace("grasp-air");
     let task = root().join("tests/e2e/tasks/grasp_nothing.toml");
@@ -905,7 +905,19 @@ fn the_can_driver_drives_the_coupled_world() {
     const CONFIG: &str = "configs/two_module_arm_can_sim.toml";
     let ns = namespace("canworld");
     let task = root().join("tests/e2e/tasks/can_world_hold.toml");
-    let mut l = start_task(CONFIG, &ns, &task);
+    // Two simulated CAN buses in a debug build: the CPU of two ordinary launches.
+    let mut l = Launcher::start_weighted(
+        CONFIG,
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--task",
+            task.to_str().unwrap(),
+        ],
+        2,
+    );
     l.wait_for("ready  world");
     l.wait_for("task   3/3 hold");
     std::thread::sleep(Duration::from_millis(2500));

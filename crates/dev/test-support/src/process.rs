@@ -53,20 +53,21 @@ fn launch_slots() -> usize {
 static RUNNING: (std::sync::Mutex<usize>, std::sync::Condvar) =
     (std::sync::Mutex::new(0), std::sync::Condvar::new());
 
-/// One of the [`launch_slots`], held while a launch runs.
-struct Slot;
+/// `weight` of the [`launch_slots`], held while a launch runs.
+struct Slot(usize);
 
 impl Slot {
-    fn take() -> Slot {
+    fn take(weight: usize) -> Slot {
+        let weight = weight.clamp(1, launch_slots());
         let (m, cv) = &RUNNING;
         let mut n = m.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        while *n >= launch_slots() {
+        while *n + weight > launch_slots() {
             n = cv
                 .wait(n)
                 .unwrap_or_else(std::sync::PoisonError::into_inner);
         }
-        *n += 1;
-        Slot
+        *n += weight;
+        Slot(weight)
     }
 }
 
@@ -74,8 +75,8 @@ impl Drop for Slot {
     fn drop(&mut self) {
         let (m, cv) = &RUNNING;
         let mut n = m.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        *n = n.saturating_sub(1);
-        cv.notify_one();
+        *n = n.saturating_sub(self.0);
+        cv.notify_all();
     }
 }
 
@@ -93,7 +94,14 @@ pub struct Launcher {
 impl Launcher {
     /// Starts `pbt launch CONFIG --no-build ARGS…`.
     pub fn start(config: &str, args: &[&str]) -> Launcher {
-        let slot = Slot::take();
+        Self::start_weighted(config, args, 1)
+    }
+
+    /// [`Launcher::start`] for a launch that needs the CPU of `weight` ordinary ones (the
+    /// MyActuator plugin's simulated buses in a debug build take a quarter of a core each), so
+    /// that fewer run beside it.
+    pub fn start_weighted(config: &str, args: &[&str], weight: usize) -> Launcher {
+        let slot = Slot::take(weight);
         let mut child = Command::new(bin_dir().join("pbt"))
             .arg("launch")
             .arg(crate::root().join(config))
