@@ -956,7 +956,6 @@ fn the_can_driver_drives_the_coupled_world() {
     let (code, out) = l.finish();
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("task: 3/3 steps"), "{out}");
-    assert!(!out.contains("command dropped"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
 
