@@ -521,7 +521,8 @@ fn a_hung_process_gets_sigterm_first_then_sigkill_and_is_restarted() {
         ended.contains("exit code 0")
             && ended.contains("after it hung")
             && ended.contains("restarting"),
-        "an orderly stop after SIGTERM: {ended}"
+        "an orderly stop after SIGTERM: {ended}\n{}",
+        l.seen.join("\n")
     );
     l.wait_for("restarted driver-1");
     // A stopped process cannot act on SIGTERM: SIGKILL follows after stop_grace_s.
@@ -905,8 +906,9 @@ fn the_can_driver_drives_the_coupled_world() {
     const CONFIG: &str = "configs/two_module_arm_can_sim.toml";
     let ns = namespace("canworld");
     let task = root().join("tests/e2e/tasks/can_world_hold.toml");
-    // Two simulated CAN buses in a debug build: the CPU of two ordinary launches.
-    let mut l = Launcher::start_weighted(
+    // Two simulated CAN buses in a debug build take half a core: beside other launches on a
+    // 2-core machine the world starved (3430 of 17 619 steps missed) and the bend never ended.
+    let mut l = Launcher::start_alone(
         CONFIG,
         &[
             "--namespace",
@@ -916,7 +918,6 @@ fn the_can_driver_drives_the_coupled_world() {
             "--task",
             task.to_str().unwrap(),
         ],
-        2,
     );
     l.wait_for("ready  world");
     l.wait_for("task   3/3 hold");

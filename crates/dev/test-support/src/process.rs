@@ -92,16 +92,19 @@ pub struct Launcher {
 }
 
 impl Launcher {
-    /// Starts `pbt launch CONFIG --no-build ARGS…`.
+    /// Starts `pbt launch CONFIG --no-build ARGS…` in one of the concurrent-launch slots
+    /// (`PBT_E2E_LAUNCHES`).
     pub fn start(config: &str, args: &[&str]) -> Launcher {
-        Self::start_weighted(config, args, 1)
+        Self::spawn(config, args, Slot::take(1))
     }
 
-    /// [`Launcher::start`] for a launch that needs the CPU of `weight` ordinary ones (the
-    /// MyActuator plugin's simulated buses in a debug build take a quarter of a core each), so
-    /// that fewer run beside it.
-    pub fn start_weighted(config: &str, args: &[&str], weight: usize) -> Launcher {
-        let slot = Slot::take(weight);
+    /// [`Launcher::start`] with every launch slot: no other launch of the test binary runs
+    /// beside it (a launch whose physics must keep its 1 kHz on a loaded 2-core machine).
+    pub fn start_alone(config: &str, args: &[&str]) -> Launcher {
+        Self::spawn(config, args, Slot::take(usize::MAX))
+    }
+
+    fn spawn(config: &str, args: &[&str], slot: Slot) -> Launcher {
         let mut child = Command::new(bin_dir().join("pbt"))
             .arg("launch")
             .arg(crate::root().join(config))

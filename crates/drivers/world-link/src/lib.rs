@@ -94,13 +94,12 @@ fn is_gone(e: &std::io::Error) -> bool {
     )
 }
 
-/// A sim plugin's end: bound to its own socket next to the world's, connected to it.
+/// A sim plugin's end: bound to its own socket next to the world's, sending to the world's path.
 #[derive(Debug)]
 pub struct WorldClient {
     sock: UnixDatagram,
     own: PathBuf,
     server: PathBuf,
-    module: u16,
     buf: Vec<u8>,
     rbuf: Vec<u8>,
 }
@@ -131,29 +130,28 @@ impl WorldClient {
             sock,
             own,
             server: server.to_path_buf(),
-            module,
             buf: Vec::with_capacity(codec::MAX_DATAGRAM),
             rbuf: vec![0; codec::MAX_DATAGRAM + 16],
         };
         let deadline = Instant::now() + wait;
-        loop {
-            match client.sock.connect(server) {
-                Ok(()) => break,
-                Err(e) if is_gone(&e) && Instant::now() < deadline => {
-                    std::thread::sleep(Duration::from_millis(5));
-                }
-                Err(e) if is_gone(&e) => return Ok(None),
-                Err(e) => return Err(io(format!("connect {}", server.display()))(e)),
-            }
-        }
         client
             .sock
             .set_read_timeout(Some(Duration::from_millis(5)))
             .map_err(io("set a read timeout"))?;
         while Instant::now() < deadline {
-            client.send_datagram(&Datagram::Hello { module })?;
-            match client.sock.recv(&mut client.rbuf) {
-                Ok(n) => {
+            match client.send_datagram(&Datagram::Hello { module }) {
+                Ok(()) => {}
+                Err(LinkError::Gone(_)) => {
+                    std::thread::sleep(Duration::from_millis(5));
+                    continue;
+                }
+                Err(e) => return Err(e),
+            }
+            match client.sock.recv_from(&mut client.rbuf) {
+                Ok((n, from)) => {
+                    if !client.is_world(&from) {
+                        continue;
+                    }
                     if let Datagram::State(s) = decode(&client.rbuf[..n])? {
                         client
                             .sock
@@ -163,11 +161,14 @@ impl WorldClient {
                     }
                 }
                 Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
-                Err(e) if is_gone(&e) => return Ok(None),
                 Err(e) => return Err(io("receive")(e)),
             }
         }
         Ok(None)
+    }
+
+    fn is_world(&self, from: &std::os::unix::net::SocketAddr) -> bool {
+        from.as_pathname() == Some(self.server.as_path())
     }
 
     fn send_datagram(&mut self, d: &Datagram) -> Result<(), LinkError> {
@@ -175,30 +176,17 @@ impl WorldClient {
         self.send_buffer()
     }
 
+    /// Sends to the world's path, unconnected: a world restarted at the same path is reached
+    /// at once (it learns the sender from the datagram), and the kernel's per-receiver queue
+    /// limit applies to the world's states, so that a plugin that stops reading (its process
+    /// stopped) cannot fill the world's send buffer and cut the other modules off.
     fn send_buffer(&mut self) -> Result<(), LinkError> {
-        match self.sock.send(&self.buf) {
+        match self.sock.send_to(&self.buf, &self.server) {
             Ok(_) => Ok(()),
             // A full queue drops the datagram: the next cycle sends newer setpoints.
             Err(e) if e.kind() == ErrorKind::WouldBlock => Ok(()),
-            Err(e) if is_gone(&e) => {
-                // A restarted world binds a new socket at the same path: connect to it.
-                if self.sock.connect(&self.server).is_ok() {
-                    let data = std::mem::take(&mut self.buf);
-                    encode(
-                        &Datagram::Hello {
-                            module: self.module,
-                        },
-                        &mut self.buf,
-                    );
-                    let hello = self.sock.send(&self.buf).is_ok();
-                    self.buf = data;
-                    if hello && self.sock.send(&self.buf).is_ok() {
-                        return Ok(());
-                    }
-                }
-                Err(LinkError::Gone(e.to_string()))
-            }
-            Err(e) => Err(io("send")(e)),
+            Err(e) if is_gone(&e) => Err(LinkError::Gone(e.to_string())),
+            Err(e) => Err(io(format!("send to {}", self.server.display()))(e)),
         }
     }
 
@@ -230,10 +218,12 @@ impl WorldClient {
     pub fn latest_into(&mut self, out: &mut State) -> Result<bool, LinkError> {
         let mut got = false;
         loop {
-            match self.sock.recv(&mut self.rbuf) {
-                Ok(n) => got |= codec::decode_state_into(&self.rbuf[..n], out)?,
+            match self.sock.recv_from(&mut self.rbuf) {
+                Ok((n, from)) if self.is_world(&from) => {
+                    got |= codec::decode_state_into(&self.rbuf[..n], out)?;
+                }
+                Ok(_) => {}
                 Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(got),
-                Err(e) if is_gone(&e) => return Err(LinkError::Gone(e.to_string())),
                 Err(e) => return Err(io("receive")(e)),
             }
         }

@@ -219,9 +219,9 @@ pub enum SleepMode {
     #[default]
     Absolute,
     /// The remainder to the slot, through [`Node::wait`] (iceoryx2's `Node::wait`): the loop as
-    /// it was before [`SleepMode::Absolute`], kept to compare the two in benchmarks. iceoryx2
-    /// ends the wait on any interrupted sleep, so any signal caught by its handler (SIGCONT
-    /// after a stop, SIGUSR1, …) ends the loop as a [`StopReason::Signal`].
+    /// it was before [`SleepMode::Absolute`], kept to compare the two in benchmarks. A signal
+    /// other than SIGINT/SIGTERM (SIGCONT after a stop, SIGUSR1, …) cuts that sleep short: the
+    /// cycle starts early.
     Relative,
 }
 

@@ -49,6 +49,7 @@ mod pubsub;
 pub mod realtime;
 mod rpc;
 mod services;
+mod signals;
 mod sweep;
 
 pub use args::{ArmArgs, ArmArgsError, NamespaceArgError, NamespaceArgs};

@@ -5,7 +5,7 @@ use std::cell::Cell;
 use std::time::{Duration, Instant};
 
 use iceoryx2::config::Config;
-use iceoryx2::node::{NodeState, NodeView};
+use iceoryx2::node::{NodeState, NodeView, NodeWaitFailure};
 use iceoryx2::prelude::{
     ipc, CallbackProgression, FileName, NodeBuilder, NodeName, SemanticString as _,
     SignalHandlingMode,
@@ -438,6 +438,7 @@ impl Node {
             // iceoryx2 installs its handler on first use; do it now, not at the first wait,
             // so that an early SIGTERM still ends the process in order.
             let _ = node.wait(Duration::ZERO);
+            crate::signals::install();
         }
         Ok(node)
     }
@@ -476,14 +477,35 @@ impl Node {
     /// Sleeps for `d`; `false` once SIGINT or SIGTERM arrived (then every later call returns
     /// `false` at once). `d` may be zero to only check.
     pub fn wait(&self, d: Duration) -> bool {
+        if self.termination_latched() {
+            return false;
+        }
+        match self.inner.wait(d) {
+            Ok(()) => true,
+            // Another signal (SIGCONT after a stop, SIGUSR1, …) only cut the sleep short.
+            Err(NodeWaitFailure::Interrupt) => !self.termination_latched(),
+            Err(NodeWaitFailure::TerminationRequest) => {
+                self.stop.set(true);
+                false
+            }
+        }
+    }
+
+    /// The latch, or a SIGINT/SIGTERM recorded by [`crate::signals`] (which no later signal
+    /// overwrites); sets the latch.
+    fn termination_latched(&self) -> bool {
         if self.stop.get() {
-            return false;
+            return true;
         }
-        if self.inner.wait(d).is_err() {
+        if self.handles_signals() && crate::signals::termination_requested() {
             self.stop.set(true);
-            return false;
+            return true;
         }
-        true
+        false
+    }
+
+    fn handles_signals(&self) -> bool {
+        self.inner.signal_handling_mode() == SignalHandlingMode::HandleTerminationRequests
     }
 
     /// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns` (the clock of
@@ -524,13 +546,14 @@ impl Node {
         !self.termination_pending()
     }
 
-    /// Whether a shutdown is due: the latch, or SIGINT/SIGTERM recorded by iceoryx2's signal
-    /// handler (which this reading consumes, as iceoryx2's own wait does; the latch keeps it).
+    /// Whether a shutdown is due: the latch, SIGINT/SIGTERM recorded by [`crate::signals`], or
+    /// one recorded by iceoryx2's signal handler (which this reading consumes, as iceoryx2's own
+    /// wait does; the latch keeps it).
     fn termination_pending(&self) -> bool {
-        if self.stop.get() {
+        if self.termination_latched() {
             return true;
         }
-        if self.inner.signal_handling_mode() == SignalHandlingMode::HandleTerminationRequests
+        if self.handles_signals()
             && iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
         {
             self.stop.set(true);
@@ -587,14 +610,16 @@ impl Node {
         F: FnMut(iceoryx2::prelude::WaitSetAttachmentId<ipc::Service>) -> CallbackProgression,
     {
         use iceoryx2::waitset::WaitSetRunResult as R;
-        if self.stop.get() {
+        if self.termination_latched() {
             return false;
         }
         match waitset.wait_and_process_once_with_timeout(on_event, timeout) {
-            Ok(R::TerminationRequest | R::Interrupt) => {
+            Ok(R::TerminationRequest) => {
                 self.note_signal();
                 false
             }
+            // Another signal only woke the wait early.
+            Ok(R::Interrupt) => !self.termination_latched(),
             Ok(_) => true,
             // An empty or broken WaitSet: behave like a plain sleep so callers keep their pace.
             Err(_) => self.wait(timeout),

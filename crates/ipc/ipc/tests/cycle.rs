@@ -262,6 +262,39 @@ fn a_stopped_process_counts_late_wakeups_and_keeps_cycling_after_sigcont() {
     assert_no_files(&arm);
 }
 
+/// A SIGTERM sent while the process is stopped arrives with the SIGCONT that resumes it
+/// (SIGTERM first): iceoryx2's handler then holds SIGCONT, the latch of `pbt-ipc` still holds
+/// the request, and the loop ends in order.
+#[test]
+fn a_sigterm_sent_while_stopped_ends_the_loop_once_continued() {
+    let arm = unique_arm("term-stopped");
+    // Which thread takes which signal varies; the loss needs SIGCONT's handler to run last.
+    for _ in 0..10 {
+        let mut node = Proc::testnode(
+            &arm,
+            &[
+                "cycle",
+                "--name",
+                "drv",
+                "--period-us",
+                "1000",
+                "--threads",
+                "4",
+            ],
+        );
+        node.ready();
+        node.signal("STOP");
+        std::thread::sleep(Duration::from_millis(20));
+        node.signal("TERM");
+        std::thread::sleep(Duration::from_millis(20));
+        node.signal("CONT");
+        let summary = node.json();
+        node.success();
+        assert_eq!(summary["reason"], "Signal", "{summary}");
+    }
+    assert_no_files(&arm);
+}
+
 #[test]
 fn sigterm_ends_a_long_absolute_sleep_and_other_signals_do_not() {
     let arm = unique_arm("long-sleep");

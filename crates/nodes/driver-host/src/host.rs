@@ -375,9 +375,11 @@ impl State {
     /// waits for its bus (CAN replies take milliseconds) would otherwise see commands published
     /// meanwhile as stamped in the future.
     fn receive(&mut self, ports: &Ports, cycle_now: u64) {
-        let now = pbt_msgs::monotonic_ns().max(cycle_now);
         let k = self.module;
         while let Ok(Some(c)) = ports.commands.next() {
+            // The clock read after the sample was taken: a command published while this thread
+            // was preempted between a clock read and the take would otherwise be ahead of it.
+            let now = pbt_msgs::monotonic_ns().max(cycle_now);
             self.commands += 1;
             if let SeqStatus::Gap { missed } = c.status() {
                 self.missed += missed;

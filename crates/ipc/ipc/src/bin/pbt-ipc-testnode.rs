@@ -147,6 +147,10 @@ enum Mode {
         /// `{"rt": …}` with the outcome before READY.
         #[arg(long)]
         rt_priority: Option<i32>,
+        /// Start this many idle threads beside the loop (a process-directed signal may land on
+        /// any of them, as in a driver host).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
     },
 }
 
@@ -522,7 +526,13 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
             period_us,
             cycles,
             rt_priority,
+            threads,
         } => {
+            for _ in 0..threads {
+                std::thread::spawn(|| loop {
+                    std::thread::sleep(Duration::from_secs(3600));
+                });
+            }
             if let Some(p) = rt_priority {
                 let errno = pbt_ipc::realtime::try_fifo(p)
                     .err()
