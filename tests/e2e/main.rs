@@ -788,6 +788,38 @@ fn the_wrist_demo_takes_the_part_out_of_the_cavity_and_puts_it_on_the_table() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The same demonstration with the wrist on the Dynamixel plugin (configs/pbt_wrist_ur5_dxl.toml):
+/// the real Protocol 2.0 driver on simulated servos behind a pseudo-terminal, moved by the
+/// world. What the module reports went through the servos' registers: whole position counts.
+#[test]
+fn the_wrist_demo_runs_on_the_dynamixel_driver() {
+    let ns = namespace("cavity-dxl");
+    let mut l = Launcher::start(
+        "configs/pbt_wrist_ur5_dxl.toml",
+        &["--namespace", &ns, "--rerun", "off"],
+    );
+    let driving = l.wait_for("dynamixel 0.1.0 driving at 1000 Hz");
+    assert!(driving.contains("pbt-driver-host[module 1]"), "{driving}");
+    l.wait_for("task   4/8 holding part");
+    let m1 = echo_json(&ns, "module/1/state");
+    let count = std::f64::consts::TAU / 4096.0;
+    for m in m1["motors"].as_array().unwrap() {
+        let p = m["position_rad"].as_f64().unwrap();
+        let k = p / count;
+        assert!(
+            (k - k.round()).abs() < 1e-6,
+            "{p} rad is not a whole count: {m1}"
+        );
+    }
+    let (code, out) = l.finish();
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("task: 8/8 steps"), "{out}");
+    let xyz = rest_point(&out, "task   7/8 part rests at (");
+    let off = ((xyz[0] - 0.35).powi(2) + (xyz[1] + 0.45).powi(2) + xyz[2].powi(2)).sqrt();
+    assert!(off < 0.01, "{xyz:?}: {out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}
+
 #[test]
 fn the_ur5_host_joints_are_planned_executed_on_the_world_and_measured() {
     let ns = namespace("ur5");

@@ -57,7 +57,8 @@ FORBIDDEN_BY_CRATE = {
 }
 ONLY_LOGGER_HAS = {"rerun"}
 PLUGIN_ALLOWED_LAYERS = {"model", "math"}
-PLUGIN_ALLOWED_CRATES = {"pbt-plugin-sdk", "pbt-myactuator-protocol", "pbt-world-link"}
+PLUGIN_ALLOWED_CRATES = {"pbt-plugin-sdk", "pbt-myactuator-protocol", "pbt-dynamixel-protocol",
+                         "pbt-world-link"}
 
 
 def expected_name(folder):

@@ -35,7 +35,8 @@ pub fn required_packages(spec: &ArmSpec) -> Vec<String> {
 }
 
 /// Whether a launch of `spec` runs the world process: every module is simulated — the sim
-/// plugin, or the MyActuator plugin on its simulated bus (`interface = "sim"`) — and none of
+/// plugin, the MyActuator plugin on its simulated bus (`interface = "sim"`) or the Dynamixel
+/// plugin on its simulated servos (`port = "sim"`) — and none of
 /// them is told to run alone (`world = "off"`, `[sim] world = "off"`). A mixed arm's
 /// simulated modules run alone.
 pub fn world_serves(spec: &ArmSpec) -> bool {
@@ -48,6 +49,10 @@ pub fn world_serves(spec: &ArmSpec) -> bool {
             "sim" => text(c.get("world")) != Some("off"),
             "myactuator-can" => {
                 text(c.get("interface")) == Some("sim")
+                    && text(c.get("sim").and_then(|s| s.get("world"))) != Some("off")
+            }
+            "dynamixel" => {
+                text(c.get("port")) == Some("sim")
                     && text(c.get("sim").and_then(|s| s.get("world"))) != Some("off")
             }
             _ => false,

@@ -258,6 +258,22 @@ impl ErrorKind {
     }
 }
 
+impl std::fmt::Display for ErrorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let what = match self {
+            ErrorKind::ResultFail => "result fail",
+            ErrorKind::Instruction => "instruction error",
+            ErrorKind::Crc => "CRC error",
+            ErrorKind::DataRange => "data range error",
+            ErrorKind::DataLength => "data length error",
+            ErrorKind::DataLimit => "data limit error",
+            ErrorKind::Access => "access error",
+            ErrorKind::Other(_) => "unknown error",
+        };
+        write!(f, "{what} (0x{:02X})", self.number())
+    }
+}
+
 /// A status packet's error byte: the alert bit (read Hardware Error Status, address 70, for the
 /// cause) and the error number.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

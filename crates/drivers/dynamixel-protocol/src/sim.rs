@@ -20,6 +20,8 @@ pub struct SimServo {
     position: f64,
     /// Velocity in counts per second.
     velocity: f64,
+    /// Moved from outside ([`SimServo::set_measured`]) instead of by its own position loop.
+    external: bool,
 }
 
 fn put(t: &mut [u8], address: usize, size: usize, value: i64) {
@@ -47,6 +49,7 @@ impl SimServo {
             registered: None,
             position: f64::from(position),
             velocity: 0.0,
+            external: false,
         };
         s.factory_reset(false, false);
         s.table[7] = id.get();
@@ -63,6 +66,62 @@ impl SimServo {
     pub fn value(&self, address: u16) -> Option<i64> {
         let i = self.items.iter().find(|i| i.address == address)?;
         Some(get(&self.table, address.into(), i.size.into()))
+    }
+
+    /// Puts the shaft at `position` counts, at rest (a simulation that starts where a running
+    /// module is).
+    pub fn place(&mut self, position: f64) {
+        self.position = position;
+        self.velocity = 0.0;
+        self.sync_present();
+    }
+
+    /// Writes `bytes` into the table from `address` as a setup tool would have before (the
+    /// Baud Rate, the Return Delay Time…): no torque lock, no reply. Bytes past the modelled
+    /// table are dropped.
+    pub fn preset(&mut self, address: u16, bytes: &[u8]) {
+        for (k, b) in bytes.iter().enumerate() {
+            if let Some(t) = self.table.get_mut(usize::from(address) + k) {
+                *t = *b;
+            }
+        }
+    }
+
+    /// Hands the motion to someone else (a physics simulation): [`SimServo::advance`] no
+    /// longer moves the shaft, [`SimServo::set_measured`] does; the protocol stays the servo's.
+    pub fn set_external(&mut self, external: bool) {
+        self.external = external;
+    }
+
+    /// The shaft measured from outside: position in counts, velocity in counts per second,
+    /// Present Current in mA (the XM430's; the XL430 reports load instead, left at 0) and
+    /// temperature in °C.
+    pub fn set_measured(&mut self, position: f64, velocity: f64, current_ma: f64, temp_c: f64) {
+        self.position = position;
+        self.velocity = velocity;
+        if self.model == crate::control_table::model::XM430_W350 {
+            let raw = (current_ma / crate::control_table::CURRENT_MA).round();
+            put(&mut self.table, 126, 2, raw.clamp(-32768.0, 32767.0) as i64);
+        }
+        self.table[146] = temp_c.round().clamp(0.0, 255.0) as u8;
+        self.sync_present();
+    }
+
+    /// What its own position loop would do: `Some((goal, velocity limit))` in counts and counts
+    /// per second while the torque is on in position mode (the limit: Profile Velocity, else
+    /// Velocity Limit), `None` with the torque off.
+    pub fn position_target(&self) -> Option<(i64, f64)> {
+        if self.table[64] != 1 || !matches!(self.table[11], 3 | 4) {
+            return None;
+        }
+        let goal = get(&self.table, 116, 4);
+        let profile = get(&self.table, 112, 4);
+        let limit = if profile > 0 {
+            profile
+        } else {
+            get(&self.table, 44, 4)
+        };
+        Some((goal, limit as f64 * 0.229 * 4096.0 / 60.0))
     }
 
     /// Sets Hardware Error Status (address 70) bits, e.g. 0x04 overheating; the servo turns its
@@ -127,8 +186,11 @@ impl SimServo {
     /// Advances the servo's own position loop by `dt` `[s]`: with torque on it goes to Goal
     /// Position at Profile Velocity (Velocity Limit when 0).
     pub fn advance(&mut self, dt: f64) {
+        if self.external {
+            return;
+        }
         let on = self.table[64] == 1;
-        if on && self.table[11] == 3 {
+        if on && matches!(self.table[11], 3 | 4) {
             let goal = get(&self.table, 116, 4) as f64;
             let profile = get(&self.table, 112, 4);
             let limit = if profile > 0 {
@@ -222,6 +284,12 @@ impl SimBus {
     /// Puts a servo on the bus.
     pub fn add(&mut self, servo: SimServo) {
         self.servos.push(servo);
+    }
+
+    /// Takes the servo with `id` off the bus (it falls silent).
+    pub fn remove(&mut self, id: u8) -> Option<SimServo> {
+        let i = self.servos.iter().position(|s| s.id() == id)?;
+        Some(self.servos.remove(i))
     }
 
     /// The servo with `id`.

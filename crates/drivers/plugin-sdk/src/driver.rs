@@ -192,6 +192,10 @@ pub struct ModuleDescription {
     /// always says, whether a world runs or not.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub world_socket: Option<String>,
+    /// The host's cycle rate `[Hz]`, so that a driver can check at configure that its bus
+    /// exchange fits one cycle.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
 }
 
 impl ModuleDescription {
@@ -247,6 +251,7 @@ impl ModuleDescription {
                 motor(MotorRole::Bending, "X4-24", 9.0, 24.0, 1.9),
             ],
             world_socket: None,
+            rate_hz: None,
         }
     }
 

@@ -781,6 +781,7 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
     let mut params = ModuleParams::new(&opts.arm, k)?;
     let world = pbt_world_link::socket_path(&pbt_ipc::arm_root(&opts.namespace));
     params.description.world_socket = Some(world.display().to_string());
+    params.description.rate_hz = Some(opts.rate_hz);
     let plugin = opts.plugin.clone().unwrap_or_else(|| params.plugin.clone());
     let path = resolve_plugin(&plugin)?;
     let config_text = params.config_text();

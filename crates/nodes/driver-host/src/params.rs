@@ -126,6 +126,7 @@ impl ModuleParams {
             mode0: u32::from(mode0 == Mode::Bending),
             motors,
             world_socket: None,
+            rate_hz: None,
         };
         Ok(Self {
             module: k,

@@ -227,6 +227,10 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
         } => {
             let node = Node::new(&ns, &format!("test-pub-{module}"))?;
             let publisher = node.publisher(&ns.module_state(module)?)?;
+            // The cycle loop's heartbeat service exists before READY: a test that SIGKILLs the
+            // node after READY must not catch it in the middle of creating one (a file in
+            // creation is only swept once older than iceoryx2's creation timeout).
+            let _heartbeat = node.heartbeat_sender()?;
             ready(&node);
             let period = Duration::from_secs_f64(1.0 / rate);
             let summary = node.run_cycle(&CycleOptions::new(period), |_| {
