@@ -1034,3 +1034,123 @@ fn the_feed_forward_carries_what_the_gripper_holds() {
     assert_eq!(code, 0, "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
+
+/// `pbt dxl sim --namespace` serves servos that the arm's world moves: a goal written to the
+/// bending servo over the Protocol 2.0 line turns the world's joint, and Present Position reads
+/// the world's pose back. The world is the real `pbt-sim-world` of a one-unit wrist arm.
+#[test]
+fn pbt_dxl_sim_serves_servos_that_the_world_moves() {
+    let ns = namespace("dxlworld");
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("wrist.toml");
+    std::fs::write(
+        &config,
+        "name = \"wrist\"\nunits = [{ size = \"small\" }]\nmodes = \"B\"\n",
+    )
+    .unwrap();
+    let bin = pbt_test_support::bin_dir();
+    let mut world = Reaped(
+        std::process::Command::new(bin.join("pbt-sim-world"))
+            .arg("--config")
+            .arg(&config)
+            .args(["--namespace", &ns])
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    // Its first line comes once its socket is bound.
+    let said = std::io::BufRead::lines(std::io::BufReader::new(world.0.stderr.take().unwrap()))
+        .next()
+        .unwrap()
+        .unwrap();
+    assert!(said.contains("pbt-sim-world: 1 module(s)"), "{said}");
+    let link = dir.join("ttyDXL");
+    let mut sim = Reaped(
+        std::process::Command::new(bin.join("pbt"))
+            .args([
+                "dxl",
+                "sim",
+                "--servos",
+                "3",
+                "--namespace",
+                &ns,
+                "--seconds",
+                "60",
+            ])
+            .arg("--port-link")
+            .arg(&link)
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(sim.0.stdout.take().unwrap()));
+    let first = lines.next().unwrap().unwrap();
+    assert!(
+        first.contains("moved by the world at") && first.contains("as module 1"),
+        "{first}"
+    );
+    let dxl = |args: &[&str]| {
+        let out = std::process::Command::new(bin.join("pbt"))
+            .arg("dxl")
+            .args(args)
+            .arg("--port")
+            .arg(&link)
+            .output()
+            .unwrap();
+        let said = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(out.status.success(), "pbt dxl {args:?}: {said}");
+        said
+    };
+    let present = |id: &str| -> i64 {
+        let said = dxl(&["read", "--id", id, "present_position"]);
+        said.split("Present Position = ")
+            .nth(1)
+            .and_then(|r| r.split_whitespace().next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("{said}"))
+    };
+    // The world's initial pose (θ = 0 in B) is the servos' centre.
+    assert!((present("3") - 2048).abs() <= 1, "at rest");
+    for id in ["1", "2", "3"] {
+        dxl(&["write", "--id", id, "torque_enable", "1"]);
+    }
+    // 200 counts on the bending servo: θ = 200 · 2π/4096 = 0.3068 rad (r_rev = 1).
+    dxl(&["write", "--id", "3", "goal_position", "2248"]);
+    let start = std::time::Instant::now();
+    while (present("3") - 2248).abs() > 5 {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the world's joint did not follow"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let w = echo_json(&ns, "world/state");
+    let q = floats(&w["q"]);
+    let want = 200.0 * std::f64::consts::TAU / 4096.0;
+    assert!(
+        (q[1] - want).abs() < 0.01,
+        "world θ {} vs {want}: {w}",
+        q[1]
+    );
+    signal(sim.0.id(), "-TERM");
+    assert!(sim.0.wait().unwrap().success());
+    signal(world.0.id(), "-TERM");
+    assert!(world.0.wait().unwrap().success());
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A child process killed and reaped when the test ends, passed or not.
+struct Reaped(std::process::Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}

@@ -54,11 +54,12 @@ FORBIDDEN_BY_CRATE = {
     "pbt-plugin-sdk": {"iceoryx2", "rerun", "libloading"},
     "pbt-myactuator-protocol": {"iceoryx2", "rerun", "libloading", "socketcan"},
     "pbt-world-link": {"iceoryx2", "rerun", "libloading", "socketcan"},
+    "pbt-serial-line": {"iceoryx2", "rerun", "libloading", "socketcan"},
 }
 ONLY_LOGGER_HAS = {"rerun"}
 PLUGIN_ALLOWED_LAYERS = {"model", "math"}
 PLUGIN_ALLOWED_CRATES = {"pbt-plugin-sdk", "pbt-myactuator-protocol", "pbt-dynamixel-protocol",
-                         "pbt-world-link"}
+                         "pbt-serial-line", "pbt-world-link"}
 
 
 def expected_name(folder):

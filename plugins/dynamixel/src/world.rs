@@ -54,30 +54,42 @@ impl WorldCoupling {
             }
             (_, Some(p)) => p,
         };
-        let module = cfg.module.index as u16;
-        let wait = Duration::from_millis(WORLD_WAIT_MS);
-        let (client, latest) = match WorldClient::connect(Path::new(path), module, wait) {
-            Ok(Some(c)) => c,
-            Ok(None) if cfg.sim_world == SimWorld::Auto => return Ok(None),
-            Ok(None) => {
-                return Err(DriverError::config(format!(
-                    "sim.world = \"required\": no world process answered at {path} within {WORLD_WAIT_MS} ms"
-                )))
-            }
-            Err(e) => return Err(DriverError::config(e.to_string())),
-        };
-        if latest.motors.len() != cfg.servos.len() {
-            return Err(DriverError::config(format!(
-                "the world simulates {} motors for module {module}, the driver has {} servos",
-                latest.motors.len(),
-                cfg.servos.len()
-            )));
-        }
         let servos = cfg
             .servos
             .iter()
             .map(|s| (s.id, s.direction, s.zero_counts))
             .collect();
+        match Self::attach(Path::new(path), cfg.module.index as u16, servos, bus)? {
+            Some(w) => Ok(Some(w)),
+            None if cfg.sim_world == SimWorld::Auto => Ok(None),
+            None => Err(DriverError::config(format!(
+                "sim.world = \"required\": no world process answered at {path} within {WORLD_WAIT_MS} ms"
+            ))),
+        }
+    }
+
+    /// Hands the motion of `servos` ((ID, direction, zero count) in the module's motor order)
+    /// to the world at `path` as module `module`, at the world's pose; `None` when no world
+    /// answered within [`WORLD_WAIT_MS`].
+    pub fn attach(
+        path: &Path,
+        module: u16,
+        servos: Vec<(u8, f64, i64)>,
+        bus: &mut SimBus,
+    ) -> Result<Option<Self>, DriverError> {
+        let wait = Duration::from_millis(WORLD_WAIT_MS);
+        let (client, latest) = match WorldClient::connect(path, module, wait) {
+            Ok(Some(c)) => c,
+            Ok(None) => return Ok(None),
+            Err(e) => return Err(DriverError::config(e.to_string())),
+        };
+        if latest.motors.len() != servos.len() {
+            return Err(DriverError::config(format!(
+                "the world simulates {} motors for module {module}, here are {} servos",
+                latest.motors.len(),
+                servos.len()
+            )));
+        }
         let w = WorldCoupling {
             client,
             latest,

@@ -107,7 +107,7 @@ fn fill(state: &ModuleState, time: &CycleTime, out: &mut Feedback) {
     out.stamp_ns = time.now_ns;
     out.n_motors = state.motors.len().min(MAX_MOTORS) as u32;
     for (o, s) in out.motors.iter_mut().zip(&state.motors) {
-        o.position_rad = s.position_rad;
+        o.position_rad = s.paired_position_rad.unwrap_or(s.position_rad);
         o.velocity_rad_s = s.velocity_rad_s;
         o.torque_nm = s.torque_nm;
         o.current_a = s.current_a as f32;

@@ -6,7 +6,10 @@
 use anyhow::{bail, Context, Result};
 use pbt_dynamixel_protocol::sim::{SimBus, SimServo};
 use pbt_dynamixel_protocol::{control_table::model, decode, encode, Id, Instruction, Packet};
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use pbt_plugin_dynamixel::world::WorldCoupling;
+use pbt_serial_line::{open_pty, serve_pty, SerialLine};
+use pbt_world::ClutchRequest;
+use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -87,6 +90,15 @@ pub enum DxlCommand {
         /// Stop after this many seconds (tests).
         #[arg(long)]
         seconds: Option<f64>,
+        /// Let the world process of this arm move the servos (as its module `--module`).
+        #[arg(long)]
+        namespace: Option<String>,
+        /// The world's socket, when not the arm's (`<arm root>/world.sock`).
+        #[arg(long)]
+        world_socket: Option<PathBuf>,
+        /// Which module of the world the servos are (their IDs 1…N its motors in order).
+        #[arg(long, default_value_t = 1)]
+        module: u16,
     },
 }
 
@@ -153,7 +165,25 @@ pub fn dxl(c: &DxlCommand) -> Result<std::process::ExitCode> {
             servos,
             model,
             seconds,
-        } => sim(port_link, *servos, model, *seconds)?,
+            namespace,
+            world_socket,
+            module,
+        } => {
+            let world = match (world_socket, namespace) {
+                (Some(p), _) => Some(p.clone()),
+                (None, Some(ns)) => Some(pbt_world_link::socket_path(&pbt_ipc::arm_root(
+                    &pbt_msgs::Namespace::new(ns)?,
+                ))),
+                (None, None) => None,
+            };
+            sim(
+                port_link,
+                *servos,
+                model,
+                *seconds,
+                world.map(|w| (w, *module)),
+            )?
+        }
         DxlCommand::Scan { port, baud } => {
             let bauds = baud.clone().unwrap_or_else(|| {
                 vec![57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000]
@@ -254,82 +284,39 @@ fn item_of(
     Ok((model_number, item))
 }
 
-/// A serial port in raw mode at a baud rate, for the request-answer exchanges of the CLI.
+/// A serial line at a baud rate, for the request-answer exchanges of the CLI.
 struct Serial {
-    fd: OwnedFd,
+    line: SerialLine,
     decoder: pbt_dynamixel_protocol::Decoder,
 }
 
 impl Serial {
     fn open(path: &std::path::Path, baud: u32) -> Result<Serial> {
-        let speed = match baud {
-            57_600 => libc::B57600,
-            115_200 => libc::B115200,
-            1_000_000 => libc::B1000000,
-            2_000_000 => libc::B2000000,
-            3_000_000 => libc::B3000000,
-            4_000_000 => libc::B4000000,
-            other => {
-                bail!("baud rate {other}: use 57600, 115200, 1000000, 2000000, 3000000 or 4000000")
-            }
-        };
-        let c = std::ffi::CString::new(path.as_os_str().as_encoded_bytes())?;
-        // SAFETY: open and termios calls on a descriptor we own.
-        unsafe {
-            let fd = libc::open(c.as_ptr(), libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK);
-            if fd < 0 {
-                bail!("{}: {}", path.display(), std::io::Error::last_os_error());
-            }
-            let fd = OwnedFd::from_raw_fd(fd);
-            let mut t: libc::termios = std::mem::zeroed();
-            if libc::tcgetattr(fd.as_raw_fd(), &mut t) != 0 {
-                bail!(
-                    "{}: not a terminal: {}",
-                    path.display(),
-                    std::io::Error::last_os_error()
-                );
-            }
-            libc::cfmakeraw(&mut t);
-            libc::cfsetspeed(&mut t, speed);
-            libc::tcsetattr(fd.as_raw_fd(), libc::TCSANOW, &t);
-            libc::tcflush(fd.as_raw_fd(), libc::TCIOFLUSH);
-            Ok(Serial {
-                fd,
-                decoder: pbt_dynamixel_protocol::Decoder::new(),
-            })
-        }
+        let line = SerialLine::open(&path.display().to_string(), baud)?;
+        Ok(Serial {
+            line,
+            decoder: pbt_dynamixel_protocol::Decoder::new(),
+        })
     }
 
     /// Sends `p` and collects up to `most` status packets until the line is quiet for 20 ms.
     fn ask(&mut self, p: &Packet, most: usize) -> Result<Vec<Packet>> {
-        let bytes = encode(p);
-        // SAFETY: writing our bytes to our descriptor.
-        let w = unsafe { libc::write(self.fd.as_raw_fd(), bytes.as_ptr().cast(), bytes.len()) };
-        if w != bytes.len() as isize {
-            bail!("write: {}", std::io::Error::last_os_error());
-        }
+        self.line.send(&encode(p))?;
         let mut out = Vec::new();
-        let mut buf = [0u8; 1024];
+        let mut buf = Vec::with_capacity(1024);
         let mut quiet_since = Instant::now();
         while out.len() < most && quiet_since.elapsed() < Duration::from_millis(20) {
-            let mut pfd = libc::pollfd {
-                fd: self.fd.as_raw_fd(),
-                events: libc::POLLIN,
-                revents: 0,
-            };
-            // SAFETY: one pollfd of ours, then a read into our buffer.
-            let n = unsafe {
-                libc::poll(&mut pfd, 1, 2);
-                libc::read(self.fd.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len())
-            };
-            if n > 0 {
+            buf.clear();
+            if self.line.receive(&mut buf)? > 0 {
                 quiet_since = Instant::now();
-                self.decoder.push(&buf[..n as usize]);
+                self.decoder.push(&buf);
                 while let Some(r) = self.decoder.next_packet() {
                     if let Ok(s @ Packet::Status { .. }) = r {
                         out.push(s);
                     }
                 }
+            } else {
+                std::thread::sleep(Duration::from_micros(200));
             }
         }
         Ok(out)
@@ -397,40 +384,13 @@ fn describe(p: &Packet) -> String {
 }
 
 /// A pseudo-terminal's master and its slave's path.
-fn open_pty() -> Result<(OwnedFd, PathBuf)> {
-    // SAFETY: plain libc calls on a descriptor we own; ptsname_r writes into our buffer.
-    unsafe {
-        let fd = libc::posix_openpt(libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK);
-        if fd < 0 {
-            bail!("posix_openpt: {}", std::io::Error::last_os_error());
-        }
-        let master = OwnedFd::from_raw_fd(fd);
-        if libc::grantpt(fd) != 0 || libc::unlockpt(fd) != 0 {
-            bail!("grantpt/unlockpt: {}", std::io::Error::last_os_error());
-        }
-        let mut name = [0 as libc::c_char; 128];
-        if libc::ptsname_r(fd, name.as_mut_ptr(), name.len()) != 0 {
-            bail!("ptsname_r: {}", std::io::Error::last_os_error());
-        }
-        let path = std::ffi::CStr::from_ptr(name.as_ptr())
-            .to_string_lossy()
-            .into_owned();
-        // Raw mode on the slave, so that no byte is translated or echoed before a client sets
-        // its own.
-        let slave = libc::open(name.as_ptr(), libc::O_RDWR | libc::O_NOCTTY);
-        if slave >= 0 {
-            let mut t: libc::termios = std::mem::zeroed();
-            if libc::tcgetattr(slave, &mut t) == 0 {
-                libc::cfmakeraw(&mut t);
-                libc::tcsetattr(slave, libc::TCSANOW, &t);
-            }
-            libc::close(slave);
-        }
-        Ok((master, PathBuf::from(path)))
-    }
-}
-
-fn sim(link: &PathBuf, servos: u8, model_name: &str, seconds: Option<f64>) -> Result<()> {
+fn sim(
+    link: &PathBuf,
+    servos: u8,
+    model_name: &str,
+    seconds: Option<f64>,
+    world: Option<(PathBuf, u16)>,
+) -> Result<()> {
     let m = match model_name.to_ascii_lowercase().as_str() {
         "xm430-w350" => model::XM430_W350,
         "xl430-w250" => model::XL430_W250,
@@ -443,20 +403,36 @@ fn sim(link: &PathBuf, servos: u8, model_name: &str, seconds: Option<f64>) -> Re
     for i in 1..=servos {
         bus.add(SimServo::new(m, Id::new(i)?, 2048).expect("a known model"));
     }
+    // With a world, its physics moves the servos (module `k`'s motors, IDs 1…N in order).
+    let mut coupling = match &world {
+        Some((socket, k)) => {
+            let ids = (1..=servos).map(|id| (id, 1.0, 2048)).collect();
+            Some(
+                WorldCoupling::attach(socket, *k, ids, &mut bus)
+                    .map_err(|e| anyhow::anyhow!("{}", e.message))?
+                    .with_context(|| format!("no world answered at {}", socket.display()))?,
+            )
+        }
+        None => None,
+    };
     let (master, path) = open_pty()?;
     let _ = std::fs::remove_file(link);
     std::os::unix::fs::symlink(&path, link)
         .with_context(|| format!("linking {} to {}", link.display(), path.display()))?;
     println!(
-        "pbt dxl sim: {servos} {model_name} servo(s), IDs 1–{servos}, on {} (linked at {})",
+        "pbt dxl sim: {servos} {model_name} servo(s), IDs 1–{servos}, on {} (linked at {}){}",
         path.display(),
-        link.display()
+        link.display(),
+        match &world {
+            Some((s, k)) => format!(", moved by the world at {} as module {k}", s.display()),
+            None => String::new(),
+        }
     );
     let stop = stop_on_signals();
     let started = Instant::now();
     let mut last = Instant::now();
-    let mut buf = [0u8; 4096];
-    let fd = master.as_raw_fd();
+    let mut scratch = [0u8; 4096];
+    let mut cycle = 0u64;
     let result = loop {
         if stop.load(Ordering::Relaxed)
             || seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s)
@@ -464,34 +440,32 @@ fn sim(link: &PathBuf, servos: u8, model_name: &str, seconds: Option<f64>) -> Re
             break Ok(());
         }
         let mut pfd = libc::pollfd {
-            fd,
+            fd: master.as_raw_fd(),
             events: libc::POLLIN,
             revents: 0,
         };
-        // SAFETY: one pollfd of ours, then a read into our buffer.
-        let n = unsafe {
-            libc::poll(&mut pfd, 1, 1);
-            libc::read(fd, buf.as_mut_ptr().cast(), buf.len())
-        };
+        // SAFETY: one pollfd of ours; waits at most 1 ms for a client's bytes.
+        unsafe { libc::poll(&mut pfd, 1, 1) };
         let now = Instant::now();
-        bus.advance(now.duration_since(last).as_secs_f64());
-        last = now;
-        if n > 0 {
-            let out = bus.receive(&buf[..n as usize]);
-            let mut at = 0;
-            while at < out.len() {
-                // SAFETY: writing our bytes to our descriptor.
-                let w = unsafe { libc::write(fd, out[at..].as_ptr().cast(), out.len() - at) };
-                if w < 0 {
-                    let e = std::io::Error::last_os_error();
-                    if e.kind() == std::io::ErrorKind::WouldBlock {
-                        std::thread::sleep(Duration::from_micros(100));
-                        continue;
-                    }
-                    break;
+        match coupling.as_mut() {
+            Some(w) if now.duration_since(last) >= Duration::from_millis(1) => {
+                cycle += 1;
+                let stepped = w
+                    .read(pbt_msgs::monotonic_ns(), &mut bus)
+                    .and_then(|()| w.write(cycle, ClutchRequest::Keep, &mut bus));
+                if let Err(e) = stepped {
+                    break Err(anyhow::anyhow!("{}", e.message));
                 }
-                at += w as usize;
+                last = now;
             }
+            Some(_) => {}
+            None => {
+                bus.advance(now.duration_since(last).as_secs_f64());
+                last = now;
+            }
+        }
+        if let Err(e) = serve_pty(&master, |b| bus.receive(b), &mut scratch) {
+            break Err(anyhow::Error::from(e).context("serving the pseudo-terminal"));
         }
     };
     let _ = std::fs::remove_file(link);

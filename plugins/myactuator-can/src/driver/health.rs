@@ -100,19 +100,28 @@ impl<T: Transport> ModuleDriver<T> {
 
     pub(super) fn update_drives(&mut self) {
         for (d, dc) in self.cfg.drives.iter().enumerate() {
-            let ms: Vec<&MotorState> = self
-                .motors
-                .iter()
-                .zip(&self.state.motors)
-                .filter(|(m, _)| m.drive == d)
-                .map(|(_, s)| s)
+            let idx: Vec<usize> = (0..self.motors.len())
+                .filter(|&i| self.motors[i].drive == d)
                 .collect();
-            let n = ms.len().max(1) as f64;
+            let n = idx.len().max(1) as f64;
+            let motors = &mut self.state.motors;
+            let same_cycle = idx
+                .windows(2)
+                .all(|w| motors[w[0]].position_cycle == motors[w[1]].position_cycle);
+            for &i in &idx {
+                let s = &mut motors[i];
+                if same_cycle || s.paired_position_rad.is_none() {
+                    s.paired_position_rad = Some(s.position_rad);
+                }
+            }
+            let sum = |f: fn(&MotorState) -> f64| idx.iter().map(|&i| f(&motors[i])).sum::<f64>();
+            let position = sum(|s| s.paired_position_rad.unwrap_or(s.position_rad));
+            let velocity = sum(|s| s.velocity_rad_s);
+            let torque = sum(|s| s.torque_nm);
             let ds = &mut self.state.drives[d];
-            ds.position_rad = ms.iter().map(|s| s.position_rad).sum::<f64>() / n / dc.gear_ratio;
-            ds.velocity_rad_s =
-                ms.iter().map(|s| s.velocity_rad_s).sum::<f64>() / n / dc.gear_ratio;
-            ds.torque_nm = ms.iter().map(|s| s.torque_nm).sum::<f64>() * dc.gear_ratio;
+            ds.position_rad = position / n / dc.gear_ratio;
+            ds.velocity_rad_s = velocity / n / dc.gear_ratio;
+            ds.torque_nm = torque * dc.gear_ratio;
         }
     }
 }

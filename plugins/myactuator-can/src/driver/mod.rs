@@ -159,6 +159,7 @@ impl<T: Transport> ModuleDriver<T> {
                     voltage_v: None,
                     enabled: false,
                     position_cycle: None,
+                    paired_position_rad: None,
                     model: ModelName::default(),
                     firmware: FirmwareDate::default(),
                     pid_layout: None,

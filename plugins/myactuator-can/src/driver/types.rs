@@ -370,6 +370,10 @@ pub struct MotorState {
     pub enabled: bool,
     /// Cycle of the request whose reply gave the current position.
     pub position_cycle: Option<u64>,
+    /// The position reported with the other motor of its drive: both from the newest cycle in
+    /// which both answered, so that a pair never reads as apart because one reply came a cycle
+    /// later (at 3 rad/s a cycle is 3 mrad). A drive of one motor: its position.
+    pub paired_position_rad: Option<f64>,
     /// Model string (0xB5).
     pub model: ModelName,
     /// Firmware date (0xB2).
