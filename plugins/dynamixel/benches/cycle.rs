@@ -17,7 +17,10 @@ use pbt_plugin_dynamixel::line::{Line, SimLine};
 use pbt_plugin_dynamixel::servos::{
     Goal, Servos, GOAL_ADDRESS, GOAL_LEN, STATE_ADDRESS, STATE_LEN,
 };
-use pbt_plugin_sdk::{Config, ModuleDescription, MotorDescription, MotorRole};
+use pbt_plugin_sdk::Config;
+
+#[path = "../tests/common.rs"]
+mod common;
 
 fn bus() -> SimBus {
     let mut b = SimBus::new();
@@ -31,25 +34,7 @@ fn bus() -> SimBus {
 }
 
 fn config() -> DriverConfig {
-    let motor = |role| MotorDescription {
-        role,
-        model: "XM430-W350".to_string(),
-        gear_ratio: 353.5,
-        rated_torque_nm: 4.1,
-        peak_torque_nm: 4.1,
-        rated_speed_rad_s: 4.8,
-        torque_constant_nm_per_a: 1.78,
-        bus: None,
-        id: None,
-    };
-    let mut d = ModuleDescription::example_large();
-    d.motors = vec![
-        motor(MotorRole::Base),
-        motor(MotorRole::Linear),
-        motor(MotorRole::Bending),
-    ];
-    d.rate_hz = Some(1000.0);
-    let text = format!("port = \"sim\"\nbaud = 4000000\n{}", d.to_config_text());
+    let text = common::config_text("port = \"sim\"\nbaud = 4000000\n");
     DriverConfig::parse(&Config::parse(&text).unwrap()).unwrap()
 }
 

@@ -44,18 +44,9 @@ pub enum PortKind {
     Sim,
 }
 
-/// Whether simulated servos are moved by the arm's world process.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum SimWorld {
-    /// When the host names a world socket and a world answers; else their own position loop.
-    #[default]
-    Auto,
-    /// Always their own position loop.
-    Off,
-    /// A world must answer, or configure fails.
-    Required,
-}
+/// Whether simulated servos are moved by the arm's world process (`sim.world`): `auto` when
+/// one answers, `off` never (their own position loop), `required` or configure fails.
+pub use pbt_world::WorldLink as SimWorld;
 
 /// One servo of the module, in the SDK's motor order.
 #[derive(Debug, Clone, PartialEq)]

@@ -5,30 +5,22 @@
 //! and the world's measurement comes back as what the servos report.
 
 use std::path::Path;
-use std::time::Duration;
 
 use pbt_dynamixel_protocol::sim::SimBus;
 use pbt_plugin_sdk::DriverError;
 use pbt_world::{ClutchRequest, MotorMode, Setpoint};
-use pbt_world_link::{Command, State, WorldClient};
+use pbt_world_link::{Command, WorldFeed};
+pub use pbt_world_link::{WORLD_SILENT_MS, WORLD_WAIT_MS};
 
 use crate::config::{DriverConfig, SimWorld};
 use crate::servos::RAD_PER_COUNT;
-
-/// A world measurement older than this is a timeout fault `[ms]` (as the sim plugin's).
-pub const WORLD_SILENT_MS: u64 = 100;
-
-/// How long configure waits for the world's first measurement `[ms]`.
-pub const WORLD_WAIT_MS: u64 = 300;
 
 /// Counts per second per rad/s.
 const COUNTS_PER_RAD: f64 = 1.0 / RAD_PER_COUNT;
 
 /// One module's simulated servos coupled to the world process.
 pub struct WorldCoupling {
-    client: WorldClient,
-    latest: State,
-    changed_ns: Option<u64>,
+    feed: WorldFeed,
     command: Command,
     servos: Vec<(u8, f64, i64)>,
 }
@@ -77,23 +69,20 @@ impl WorldCoupling {
         servos: Vec<(u8, f64, i64)>,
         bus: &mut SimBus,
     ) -> Result<Option<Self>, DriverError> {
-        let wait = Duration::from_millis(WORLD_WAIT_MS);
-        let (client, latest) = match WorldClient::connect(path, module, wait) {
-            Ok(Some(c)) => c,
+        let feed = match WorldFeed::connect(path, module) {
+            Ok(Some(f)) => f,
             Ok(None) => return Ok(None),
             Err(e) => return Err(DriverError::config(e.to_string())),
         };
-        if latest.motors.len() != servos.len() {
+        let n = feed.latest().motors.len();
+        if n != servos.len() {
             return Err(DriverError::config(format!(
-                "the world simulates {} motors for module {module}, here are {} servos",
-                latest.motors.len(),
+                "the world simulates {n} motors for module {module}, here are {} servos",
                 servos.len()
             )));
         }
         let w = WorldCoupling {
-            client,
-            latest,
-            changed_ns: None,
+            feed,
             command: Command {
                 module,
                 ..Command::default()
@@ -112,27 +101,15 @@ impl WorldCoupling {
     /// Takes the world's newest measurement into the servos; a world silent for
     /// [`WORLD_SILENT_MS`] is a timeout.
     pub fn read(&mut self, now_ns: u64, bus: &mut SimBus) -> Result<(), DriverError> {
-        let before = self.latest.step;
-        let fresh = self
-            .client
-            .latest_into(&mut self.latest)
+        self.feed
+            .refresh(now_ns)
             .map_err(|e| DriverError::timeout(e.to_string()))?;
-        if (fresh && self.latest.step != before) || self.changed_ns.is_none() {
-            self.changed_ns = Some(now_ns);
-        }
-        let silent_ms = now_ns.saturating_sub(self.changed_ns.unwrap_or(now_ns)) / 1_000_000;
-        if silent_ms > WORLD_SILENT_MS {
-            return Err(DriverError::timeout(format!(
-                "the world process has been silent for {silent_ms} ms (last step {})",
-                self.latest.step
-            )));
-        }
         self.show(bus);
         Ok(())
     }
 
     fn show(&self, bus: &mut SimBus) {
-        for ((id, dir, zero), r) in self.servos.iter().zip(&self.latest.motors) {
+        for ((id, dir, zero), r) in self.servos.iter().zip(&self.feed.latest().motors) {
             if let Some(s) = bus.servo(*id) {
                 s.set_measured(
                     *zero as f64 + dir * r.position_rad * COUNTS_PER_RAD,
@@ -146,12 +123,13 @@ impl WorldCoupling {
 
     /// The world's clutch.
     pub fn clutch(&self) -> pbt_world::ClutchState {
-        self.latest.clutch
+        self.feed.latest().clutch
     }
 
     /// The world's fault bits for the module (a contact that stopped the arm) and their text.
     pub fn faults(&self) -> (u32, &str) {
-        (self.latest.fault_flags, &self.latest.fault_text)
+        let s = self.feed.latest();
+        (s.fault_flags, &s.fault_text)
     }
 
     /// Sends the servos' goals as they are now to the world as position setpoints (torque off:
@@ -180,7 +158,7 @@ impl WorldCoupling {
                 },
             });
         }
-        self.client
+        self.feed
             .send(&self.command)
             .map_err(|e| DriverError::timeout(e.to_string()))
     }

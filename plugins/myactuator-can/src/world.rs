@@ -9,15 +9,9 @@ use crate::config::{DriverConfig, SimWorld};
 use crate::sim::{SimBus, SimMode};
 use pbt_plugin_sdk::{DriverError, ModuleDescription};
 use pbt_world::{ClutchRequest, ClutchState, MotorMode, Setpoint};
-use pbt_world_link::{Command, State, WorldClient};
+use pbt_world_link::{Command, WorldFeed};
+pub use pbt_world_link::{WORLD_SILENT_MS, WORLD_WAIT_MS};
 use std::path::Path;
-use std::time::Duration;
-
-/// A world measurement older than this is a timeout fault `[ms]` (as the sim plugin's).
-pub const WORLD_SILENT_MS: u64 = 100;
-
-/// How long configure waits for the world's first measurement `[ms]`.
-pub const WORLD_WAIT_MS: u64 = 300;
 
 /// One motor of the bus as the world sees it.
 #[derive(Debug, Clone, Copy)]
@@ -33,9 +27,7 @@ struct Coupled {
 
 /// The coupling of one module's simulated bus to the world process.
 pub struct WorldCoupling {
-    client: WorldClient,
-    latest: State,
-    changed_ns: Option<u64>,
+    feed: WorldFeed,
     command: Command,
     motors: Vec<Coupled>,
     /// The IO node whose simulated clutch the world's clutch sets.
@@ -77,9 +69,8 @@ impl WorldCoupling {
             )));
         }
         let module = desc.index as u16;
-        let wait = Duration::from_millis(WORLD_WAIT_MS);
-        let (client, latest) = match WorldClient::connect(Path::new(path), module, wait) {
-            Ok(Some(c)) => c,
+        let feed = match WorldFeed::connect(Path::new(path), module) {
+            Ok(Some(f)) => f,
             Ok(None) if cfg.sim.world == SimWorld::Auto => return Ok(None),
             Ok(None) => {
                 return Err(DriverError::config(format!(
@@ -88,10 +79,10 @@ impl WorldCoupling {
             }
             Err(e) => return Err(DriverError::config(e.to_string())),
         };
-        if latest.motors.len() != cfg.n_motors() {
+        if feed.latest().motors.len() != cfg.n_motors() {
             return Err(DriverError::config(format!(
                 "the world simulates {} motors for module {module}, the driver config has {}",
-                latest.motors.len(),
+                feed.latest().motors.len(),
                 cfg.n_motors()
             )));
         }
@@ -114,9 +105,7 @@ impl WorldCoupling {
             _ => None,
         };
         let w = WorldCoupling {
-            client,
-            latest,
-            changed_ns: None,
+            feed,
             command: Command {
                 module,
                 ..Command::default()
@@ -134,34 +123,22 @@ impl WorldCoupling {
     /// Takes the world's newest measurement into the bus's motors (and its clutch); a world
     /// silent for [`WORLD_SILENT_MS`] is a timeout.
     pub fn read(&mut self, now_ns: u64, bus: &SimBus) -> Result<(), DriverError> {
-        let before = self.latest.step;
-        let fresh = self
-            .client
-            .latest_into(&mut self.latest)
+        self.feed
+            .refresh(now_ns)
             .map_err(|e| DriverError::timeout(e.to_string()))?;
-        if (fresh && self.latest.step != before) || self.changed_ns.is_none() {
-            self.changed_ns = Some(now_ns);
-        }
-        let silent_ms = now_ns.saturating_sub(self.changed_ns.unwrap_or(now_ns)) / 1_000_000;
-        if silent_ms > WORLD_SILENT_MS {
-            return Err(DriverError::timeout(format!(
-                "the world process has been silent for {silent_ms} ms (last step {})",
-                self.latest.step
-            )));
-        }
         self.show(bus);
         Ok(())
     }
 
     fn show(&self, bus: &SimBus) {
-        for (m, r) in self.motors.iter().zip(&self.latest.motors) {
+        for (m, r) in self.motors.iter().zip(&self.feed.latest().motors) {
             let angle = m.zero_deg + m.direction * r.position_rad.to_degrees();
             let speed = m.direction * r.velocity_rad_s.to_degrees();
             let iq = m.direction * r.current_a;
             bus.motor(m.id, |s| s.set_measured(angle, speed, iq, r.temperature_c));
         }
         if let Some(node) = self.clutch_node {
-            match self.latest.clutch {
+            match self.feed.latest().clutch {
                 ClutchState::Engaged => bus.set_io_clutch_engaged(node, true),
                 ClutchState::Released => bus.set_io_clutch_engaged(node, false),
                 ClutchState::Moving { .. } => {}
@@ -171,7 +148,8 @@ impl WorldCoupling {
 
     /// The world's fault bits for the module (a contact that stopped the arm) and their text.
     pub fn faults(&self) -> (u32, &str) {
-        (self.latest.fault_flags, &self.latest.fault_text)
+        let s = self.feed.latest();
+        (s.fault_flags, &s.fault_text)
     }
 
     /// Sends the motors' modes as they are now to the world as setpoints, with the host's
@@ -185,7 +163,7 @@ impl WorldCoupling {
         self.command.cycle = cycle;
         self.command.clutch = clutch;
         self.command.setpoints.clear();
-        for (m, r) in self.motors.iter_mut().zip(&self.latest.motors) {
+        for (m, r) in self.motors.iter_mut().zip(&self.feed.latest().motors) {
             let (mode, brake_released) = bus
                 .motor(m.id, |s| (s.mode(), s.brake_released()))
                 .unwrap_or((SimMode::Off, false));
@@ -228,7 +206,7 @@ impl WorldCoupling {
             };
             self.command.setpoints.push(setpoint);
         }
-        self.client
+        self.feed
             .send(&self.command)
             .map_err(|e| DriverError::timeout(e.to_string()))
     }

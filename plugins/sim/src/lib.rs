@@ -31,12 +31,9 @@ use pbt_world::{
 
 pub use pbt_world::{MotorSettings, Noise, Settings, SplitMix64, WorldLink};
 
-/// A world measurement older than this is a timeout fault `[ms]`.
-pub const WORLD_SILENT_MS: u64 = 100;
-
-/// How long configure waits for the world's first measurement `[ms]` (`world = "auto"` and
-/// `"required"`).
-pub const WORLD_WAIT_MS: u64 = 300;
+/// A world measurement older than this is a timeout fault; how long configure waits for the
+/// world's first measurement (`world = "auto"` and `"required"`) `[ms]`.
+pub use pbt_world_link::{WORLD_SILENT_MS, WORLD_WAIT_MS};
 
 /// The simulated module.
 pub struct SimDriver {
@@ -49,9 +46,7 @@ pub struct SimDriver {
 
 /// The module in the world process.
 struct Remote {
-    client: pbt_world_link::WorldClient,
-    latest: pbt_world_link::State,
-    changed_ns: Option<u64>,
+    feed: pbt_world_link::WorldFeed,
     command: pbt_world_link::Command,
 }
 
@@ -272,14 +267,10 @@ impl Driver for SimDriver {
                 ))
             }
             (link, Some(path)) => {
-                let wait = std::time::Duration::from_millis(WORLD_WAIT_MS);
                 let module = desc.index as u16;
-                match pbt_world_link::WorldClient::connect(std::path::Path::new(path), module, wait)
-                {
-                    Ok(Some((client, latest))) => Some(Remote {
-                        client,
-                        latest,
-                        changed_ns: None,
+                match pbt_world_link::WorldFeed::connect(std::path::Path::new(path), module) {
+                    Ok(Some(feed)) => Some(Remote {
+                        feed,
                         command: pbt_world_link::Command {
                             module,
                             ..pbt_world_link::Command::default()
@@ -377,7 +368,7 @@ impl Driver for SimDriver {
                 .setpoints
                 .extend(commands.motors().iter().map(setpoint));
             return r
-                .client
+                .feed
                 .send(&r.command)
                 .map_err(|e| DriverError::timeout(e.to_string()));
         }
@@ -391,26 +382,10 @@ impl Driver for SimDriver {
 }
 
 fn read_remote(r: &mut Remote, time: &CycleTime, out: &mut Feedback) -> Result<(), DriverError> {
-    let before = r.latest.step;
-    let fresh = r
-        .client
-        .latest_into(&mut r.latest)
+    let s = r
+        .feed
+        .refresh(time.now_ns)
         .map_err(|e| DriverError::timeout(e.to_string()))?;
-    let changed = fresh && r.latest.step != before;
-    if changed || r.changed_ns.is_none() {
-        r.changed_ns = Some(time.now_ns);
-    }
-    let silent_ms = time
-        .now_ns
-        .saturating_sub(r.changed_ns.unwrap_or(time.now_ns))
-        / 1_000_000;
-    if silent_ms > WORLD_SILENT_MS {
-        return Err(DriverError::timeout(format!(
-            "the world process has been silent for {silent_ms} ms (last step {})",
-            r.latest.step
-        )));
-    }
-    let s = &r.latest;
     out.stamp_ns = time.now_ns;
     out.n_motors = s.motors.len() as u32;
     for (o, m) in out.motors.iter_mut().zip(&s.motors) {

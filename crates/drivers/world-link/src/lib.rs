@@ -72,6 +72,14 @@ pub enum LinkError {
     /// The world's socket is gone (the world process ended).
     #[error("world link: the world process is gone ({0})")]
     Gone(String),
+    /// The world's step has not changed for `ms` milliseconds.
+    #[error("the world process has been silent for {ms} ms (last step {step})")]
+    Silent {
+        /// How long.
+        ms: u64,
+        /// Its last step.
+        step: u64,
+    },
     /// The socket refused.
     #[error("world link: {what}: {source}")]
     Io {
@@ -233,6 +241,67 @@ impl WorldClient {
 impl Drop for WorldClient {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.own);
+    }
+}
+
+/// A world measurement older than this is a timeout for a plugin `[ms]`.
+pub const WORLD_SILENT_MS: u64 = 100;
+
+/// How long a plugin's configure waits for the world's first measurement `[ms]`.
+pub const WORLD_WAIT_MS: u64 = 300;
+
+/// A plugin's view of its module in the world: the newest state, and whether the world has
+/// gone silent (no new step for [`WORLD_SILENT_MS`]).
+#[derive(Debug)]
+pub struct WorldFeed {
+    client: WorldClient,
+    latest: State,
+    changed_ns: Option<u64>,
+}
+
+impl WorldFeed {
+    /// The feed of a connected client, from the world's first state.
+    pub fn new(client: WorldClient, first: State) -> Self {
+        Self {
+            client,
+            latest: first,
+            changed_ns: None,
+        }
+    }
+
+    /// Connects module `module` to the world at `path` ([`WorldClient::connect`], waiting up to
+    /// [`WORLD_WAIT_MS`]); `None` when no world answered.
+    pub fn connect(path: &Path, module: u16) -> Result<Option<Self>, LinkError> {
+        let wait = Duration::from_millis(WORLD_WAIT_MS);
+        Ok(WorldClient::connect(path, module, wait)?.map(|(c, s)| Self::new(c, s)))
+    }
+
+    /// Takes what arrived; the newest state, or [`LinkError::Silent`] when the world's step has
+    /// not changed for more than [`WORLD_SILENT_MS`] by `now_ns` (local monotonic time).
+    pub fn refresh(&mut self, now_ns: u64) -> Result<&State, LinkError> {
+        let before = self.latest.step;
+        let fresh = self.client.latest_into(&mut self.latest)?;
+        if (fresh && self.latest.step != before) || self.changed_ns.is_none() {
+            self.changed_ns = Some(now_ns);
+        }
+        let silent_ms = now_ns.saturating_sub(self.changed_ns.unwrap_or(now_ns)) / 1_000_000;
+        if silent_ms > WORLD_SILENT_MS {
+            return Err(LinkError::Silent {
+                ms: silent_ms,
+                step: self.latest.step,
+            });
+        }
+        Ok(&self.latest)
+    }
+
+    /// The newest state taken.
+    pub fn latest(&self) -> &State {
+        &self.latest
+    }
+
+    /// Sends setpoints ([`WorldClient::send`]).
+    pub fn send(&mut self, c: &Command) -> Result<(), LinkError> {
+        self.client.send(c)
     }
 }
 

@@ -95,3 +95,32 @@ fn a_world_restarted_at_the_same_path_is_reached_again() {
     assert_eq!(latest.step, 77);
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn a_feed_says_when_the_world_went_silent() {
+    let d = dir("silent");
+    let path = d.join("world.sock");
+    let mut server = WorldServer::bind(&path, 1).unwrap();
+    let client = connect(&mut server, &path, 1);
+    let mut feed = pbt_world_link::WorldFeed::new(client, state(1, 1));
+    let t0 = 1_000_000_000u64;
+    server.send_state(&state(1, 2)).unwrap();
+    std::thread::sleep(Duration::from_millis(5));
+    assert_eq!(feed.refresh(t0).unwrap().step, 2);
+    // 100 ms without a new step is still within WORLD_SILENT_MS; 101 ms is not.
+    assert!(feed.refresh(t0 + 100_999_999).is_ok());
+    let e = feed.refresh(t0 + 101_000_000).unwrap_err();
+    assert!(
+        matches!(e, pbt_world_link::LinkError::Silent { ms: 101, step: 2 }),
+        "{e}"
+    );
+    assert_eq!(
+        e.to_string(),
+        "the world process has been silent for 101 ms (last step 2)"
+    );
+    // A new step ends the silence.
+    server.send_state(&state(1, 3)).unwrap();
+    std::thread::sleep(Duration::from_millis(5));
+    assert_eq!(feed.refresh(t0 + 200_000_000).unwrap().step, 3);
+    std::fs::remove_dir_all(&d).unwrap();
+}
