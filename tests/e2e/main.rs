@@ -766,7 +766,9 @@ fn the_wrist_demo_takes_the_part_out_of_the_cavity_and_puts_it_on_the_table() {
     let dir = std::env::temp_dir().join(&ns);
     std::fs::create_dir_all(&dir).unwrap();
     let rrd = dir.join("run.rrd");
-    let mut l = Launcher::start(
+    // The demo's path passes the cavity's back block closely: beside other launches on a
+    // 2-core machine (world 30 % of its steps missed) the tool touched it and the arm stopped.
+    let mut l = Launcher::start_alone(
         "configs/pbt_wrist_ur5.toml",
         &["--namespace", &ns, "--record", rrd.to_str().unwrap()],
     );
@@ -794,7 +796,7 @@ fn the_wrist_demo_takes_the_part_out_of_the_cavity_and_puts_it_on_the_table() {
 #[test]
 fn the_wrist_demo_runs_on_the_dynamixel_driver() {
     let ns = namespace("cavity-dxl");
-    let mut l = Launcher::start(
+    let mut l = Launcher::start_alone(
         "configs/pbt_wrist_ur5_dxl.toml",
         &["--namespace", &ns, "--rerun", "off"],
     );

@@ -122,11 +122,22 @@ impl WorldCoupling {
 
     /// Takes the world's newest measurement into the bus's motors (and its clutch); a world
     /// silent for [`WORLD_SILENT_MS`] is a timeout.
+    ///
+    /// Only a new step is shown: between two, the motors go on at the measured speed from the
+    /// same snapshot, so that the two motors of a drive, read at different moments, agree. A
+    /// stale snapshot shown again every cycle pulled each motor back to it, and a pair read on
+    /// either side of that cycle disagreed by the speed times the time since (on a loaded
+    /// machine enough to latch the host's 0.02 rad pair fault).
     pub fn read(&mut self, now_ns: u64, bus: &SimBus) -> Result<(), DriverError> {
-        self.feed
+        let before = self.feed.latest().step;
+        let step = self
+            .feed
             .refresh(now_ns)
-            .map_err(|e| DriverError::timeout(e.to_string()))?;
-        self.show(bus);
+            .map_err(|e| DriverError::timeout(e.to_string()))?
+            .step;
+        if step != before {
+            self.show(bus);
+        }
         Ok(())
     }
 

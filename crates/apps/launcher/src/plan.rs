@@ -144,6 +144,15 @@ pub(crate) fn process_specs(
                 if let Some(scene) = &spec.scene {
                     args.extend(["--scene".to_string(), scene.clone()]);
                 }
+                // The physics under SCHED_FIFO just below the drivers: beside ordinary load
+                // (6 busy processes on 2 cores) it missed 30 % of its steps at normal
+                // priority, 1–2 % so.
+                if cfg.rt_priority > 5 {
+                    args.extend([
+                        "--rt-priority".to_string(),
+                        (cfg.rt_priority - 5).to_string(),
+                    ]);
+                }
                 out.push(ProcessSpec {
                     name: "world".into(),
                     program: program(ProcessKind::World)?,

@@ -37,6 +37,11 @@ struct Args {
     /// Stop after this many steps (tests, benchmarks).
     #[arg(long)]
     max_steps: Option<u64>,
+    /// Run the stepping loop under SCHED_FIFO at this priority (1–99; 0 = do not ask), so that
+    /// the physics keeps its 1 kHz beside ordinary processes. `pbt launch` asks for 5 below the
+    /// drivers' `[launch] rt_priority`.
+    #[arg(long, default_value_t = 0)]
+    rt_priority: i32,
 }
 
 fn main() -> std::process::ExitCode {
@@ -171,6 +176,15 @@ fn run(args: Args) -> Result<()> {
             String::new()
         }
     );
+    if args.rt_priority > 0 {
+        match pbt_ipc::realtime::try_fifo(args.rt_priority) {
+            Ok(()) => eprintln!(
+                "pbt-sim-world: stepping under SCHED_FIFO priority {}",
+                args.rt_priority
+            ),
+            Err(e) => eprintln!("pbt-sim-world: SCHED_FIFO refused ({e}); stepping without"),
+        }
+    }
     let period = Duration::from_secs_f64(1.0 / args.rate);
     let mut opts = CycleOptions::new(period);
     opts.max_cycles = args.max_steps;

@@ -10,6 +10,9 @@ pub const TORQUE_LIMIT_MARGIN: f64 = 0.1;
 /// Replies in a row above the limit that fault the module (a spike is not a collision).
 pub const TORQUE_LIMIT_REPLIES: u32 = 3;
 
+/// Cycles a drive's pair may go without a common one before each motor's newest is reported.
+const PAIR_STALE_CYCLES: u64 = 10;
+
 impl<T: Transport> ModuleDriver<T> {
     /// Health checks after a reply; the first problem found.
     pub(super) fn check_motor(&self, i: usize) -> Option<FaultReason> {
@@ -98,6 +101,8 @@ impl<T: Transport> ModuleDriver<T> {
         Ok(())
     }
 
+    /// Reports the two motors of each drive from their newest common cycle (see
+    /// [`MotorState::paired_position_rad`]), and the drives' joint values from them.
     pub(super) fn update_drives(&mut self) {
         for (d, dc) in self.cfg.drives.iter().enumerate() {
             let idx: Vec<usize> = (0..self.motors.len())
@@ -108,10 +113,18 @@ impl<T: Transport> ModuleDriver<T> {
             let same_cycle = idx
                 .windows(2)
                 .all(|w| motors[w[0]].position_cycle == motors[w[1]].position_cycle);
+            // Without a common cycle for PAIR_STALE_CYCLES (a reply that always comes a cycle
+            // late), each motor's newest is reported rather than a frozen snapshot.
+            let newest = idx.iter().filter_map(|&i| motors[i].position_cycle).min();
             for &i in &idx {
                 let s = &mut motors[i];
-                if same_cycle || s.paired_position_rad.is_none() {
+                let stale = match (s.paired_cycle, newest) {
+                    (Some(p), Some(n)) => n >= p + PAIR_STALE_CYCLES,
+                    _ => true,
+                };
+                if same_cycle || stale {
                     s.paired_position_rad = Some(s.position_rad);
+                    s.paired_cycle = s.position_cycle;
                 }
             }
             let sum = |f: fn(&MotorState) -> f64| idx.iter().map(|&i| f(&motors[i])).sum::<f64>();

@@ -160,6 +160,7 @@ impl<T: Transport> ModuleDriver<T> {
                     enabled: false,
                     position_cycle: None,
                     paired_position_rad: None,
+                    paired_cycle: None,
                     model: ModelName::default(),
                     firmware: FirmwareDate::default(),
                     pid_layout: None,

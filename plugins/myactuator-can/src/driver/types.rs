@@ -374,6 +374,8 @@ pub struct MotorState {
     /// which both answered, so that a pair never reads as apart because one reply came a cycle
     /// later (at 3 rad/s a cycle is 3 mrad). A drive of one motor: its position.
     pub paired_position_rad: Option<f64>,
+    /// The cycle of `paired_position_rad`.
+    pub paired_cycle: Option<u64>,
     /// Model string (0xB5).
     pub model: ModelName,
     /// Firmware date (0xB2).
