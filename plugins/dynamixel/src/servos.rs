@@ -156,10 +156,6 @@ pub struct Servos {
     exchange: Option<Exchange>,
     limits: Vec<ServoLimits>,
     state: Vec<ServoState>,
-    /// Cycles whose command waited for the bus.
-    pub waited: u64,
-    /// Exchanges completed.
-    pub exchanges: u64,
     alert: bool,
 }
 
@@ -215,8 +211,6 @@ impl Servos {
             exchange: None,
             limits: Vec::with_capacity(n),
             state: vec![ServoState::default(); n],
-            waited: 0,
-            exchanges: 0,
             alert: false,
         };
         s.line.discard();
@@ -410,7 +404,6 @@ impl Servos {
     /// due (then the goals wait for the next cycle; returns `false`).
     pub fn start_cycle(&mut self, goals: &[Goal]) -> Result<bool, ServoError> {
         if self.exchange.is_some() {
-            self.waited += 1;
             return Ok(false);
         }
         let n = self.cfg.servos.len();
@@ -563,7 +556,6 @@ impl Servos {
         let ex = self.exchange.as_ref().expect("still in the exchange");
         if ex.due.is_empty() {
             self.exchange = None;
-            self.exchanges += 1;
             if asked == Asked::HardwareError {
                 self.alert = false;
                 if let Some((i, s)) = self
