@@ -2,6 +2,7 @@
 //! plugins. Each test has its own namespace, so they run in parallel.
 
 use pbt_test_support::{alive, kill9, namespace, root, shm_files, Launcher};
+use std::collections::BTreeMap;
 use std::time::Duration;
 
 const ARM: &str = "configs/two_module_arm.toml";
@@ -1155,4 +1156,99 @@ impl Drop for Reaped {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
+}
+
+/// One lockstep run of the default demo: its output, module 1's states as `pbt echo --json`
+/// printed them (by sequence number), and each driver host's `(count, digest)` line.
+fn lockstep_demo(tag: &str, busy_threads: usize) -> (String, BTreeMap<u64, String>, Vec<String>) {
+    let ns = namespace(tag);
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let busy: Vec<_> = (0..busy_threads)
+        .map(|_| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let mut x = 0u64;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                }
+            })
+        })
+        .collect();
+    let mut l = Launcher::start(ARM, &["--namespace", &ns, "--rerun", "off", "--lockstep"]);
+    l.wait_for("processes ready");
+    // Into a file: a pipe nobody reads fills after ~90 states and stops the echo.
+    let path = std::env::temp_dir().join(format!("{ns}.echo.jsonl"));
+    let file = std::fs::File::create(&path).unwrap();
+    let mut echo = std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
+        .args(["echo", "module/1/state", "--json"])
+        .args(["--namespace", &ns])
+        .stdout(file)
+        .spawn()
+        .expect("pbt echo");
+    // Every state is out once the task's last step is done (the world's clock then holds):
+    // the echo stops before the launch checks that the arm left nothing in shared memory.
+    l.wait_for("task   7/7 done");
+    pbt_test_support::term(echo.id());
+    echo.wait().expect("pbt echo");
+    let echoed = std::fs::read_to_string(&path).unwrap();
+    std::fs::remove_file(&path).unwrap();
+    let (code, out) = l.finish();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    for b in busy {
+        b.join().unwrap();
+    }
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("task: 7/7 steps"), "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+    let states = echoed
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).expect("echo prints JSON");
+            (
+                v["header"]["sequence"].as_u64().expect("sequence"),
+                l.to_string(),
+            )
+        })
+        .collect();
+    let digests = out
+        .lines()
+        .filter(|l| l.contains("lockstep: ") && l.contains("digest"))
+        .map(|l| l.split("]: ").nth(1).unwrap_or(l).to_string())
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    (out, states, digests)
+}
+
+#[test]
+fn two_lockstep_runs_of_the_demo_publish_the_same_module_states_bit_for_bit_one_under_load() {
+    let (out_a, states_a, digests_a) = lockstep_demo("lockstep-a", 0);
+    let (out_b, states_b, digests_b) = lockstep_demo("lockstep-b", 2);
+    // Each driver host hashed every state it published: the same count and hash per module.
+    assert_eq!(digests_a.len(), 2, "{out_a}");
+    assert_eq!(digests_a, digests_b, "{out_a}\n----\n{out_b}");
+    // And what another process read from shared memory: every state both echoes caught is the
+    // same text, signs of zero included.
+    let common: Vec<_> = states_a
+        .keys()
+        .filter(|k| states_b.contains_key(k))
+        .collect();
+    assert!(
+        common.len() > 5_000,
+        "{} of {} / {} states in both",
+        common.len(),
+        states_a.len(),
+        states_b.len()
+    );
+    for k in common {
+        assert_eq!(states_a[k], states_b[k], "state {k}");
+    }
+    // The stamps are the world's simulated time: 1 ms apart from the lockstep epoch (1 s).
+    let first = states_a.values().next().unwrap();
+    let v: serde_json::Value = serde_json::from_str(first).unwrap();
+    let (seq, stamp) = (
+        v["header"]["sequence"].as_u64().unwrap(),
+        v["header"]["stamp_ns"].as_u64().unwrap(),
+    );
+    assert_eq!(stamp, 1_000_000_000 + seq * 1_000_000, "{first}");
 }

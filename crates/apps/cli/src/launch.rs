@@ -43,6 +43,11 @@ pub struct LaunchArgs {
     /// Do not build missing programs first (when run through cargo, `pbt launch` builds them).
     #[arg(long)]
     pub no_build: bool,
+    /// Lockstep: the world steps only once every driver, the kinematics, dynamics and planner
+    /// processes and the task have had their turn, all on the world's clock, so that a run is
+    /// reproducible bit for bit on any machine load (every module on the sim plugin).
+    #[arg(long)]
+    pub lockstep: bool,
 }
 
 /// Recording sink.
@@ -142,6 +147,8 @@ pub fn launch(a: &LaunchArgs) -> Result<ExitCode> {
             (None, Some(task)) if !a.idle => Task::scene_of(task)?,
             _ => None,
         },
+        lockstep: a.lockstep,
+        runs_task: !a.idle,
     };
     let mut launch = Launch::prepare(&opts, Box::new(std::io::stdout()))?;
     let task = if a.idle || !launch.config().processes.contains(&ProcessKind::Planner) {
@@ -174,11 +181,16 @@ pub fn launch(a: &LaunchArgs) -> Result<ExitCode> {
         Some(t) => Some(TaskRunner::new(launch.node(), launch.spec(), t)?),
         None => None,
     };
+    if let (true, Some(r)) = (launch.config().lockstep, runner.as_mut()) {
+        r.join_lockstep(launch.node())?;
+        // The runner waits for its turns itself.
+        launch.set_pace(Duration::ZERO);
+    }
     let duration = a.duration;
     let mut stdout = std::io::stdout();
-    let result = launch.run(duration, |_l| match runner.as_mut() {
+    let result = launch.run(duration, |l| match runner.as_mut() {
         Some(r) => {
-            r.poll(&mut stdout);
+            r.advance(l.node(), &mut stdout, Duration::from_millis(10));
             r.finished()
         }
         None => false,

@@ -133,6 +133,10 @@ pub struct LaunchConfig {
     /// The task `pbt launch` runs without `--task` (a task file, relative to the arm config's
     /// directory). By default, the built-in demonstration ([`crate::task::Task::demo`]).
     pub task: Option<PathBuf>,
+    /// Run in lockstep: the world process is the clock, and every process in the loop takes
+    /// its turn each step, so that a run is reproducible bit for bit on any machine load
+    /// (every module on the sim plugin). By default, `false` (free-running real time).
+    pub lockstep: bool,
 }
 
 impl Default for LaunchConfig {
@@ -159,6 +163,7 @@ impl Default for LaunchConfig {
             goal_tolerance_rad: 0.02,
             settle_timeout_s: 3.0,
             task: None,
+            lockstep: false,
         }
     }
 }

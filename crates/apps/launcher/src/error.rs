@@ -63,4 +63,7 @@ pub enum LaunchError {
         /// The last failure.
         last: String,
     },
+    /// A lockstep run cannot be set up.
+    #[error("lockstep: {0}")]
+    Lockstep(String),
 }

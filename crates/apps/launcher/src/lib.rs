@@ -50,6 +50,11 @@ pub struct LaunchOptions {
     pub bin_dir: Option<PathBuf>,
     /// The scene to work among, instead of the config's `scene` (a reference name or a file).
     pub scene: Option<String>,
+    /// Run in lockstep (`[launch] lockstep = true` does too).
+    pub lockstep: bool,
+    /// The caller runs a task on the launcher's node ([`task::TaskRunner`]): in a lockstep
+    /// run the world waits for its turns too.
+    pub runs_task: bool,
 }
 
 struct Managed {
@@ -87,4 +92,6 @@ pub struct Launch {
     states: Vec<(usize, pbt_ipc::Subscriber<pbt_msgs::ModuleState>)>,
     started: Instant,
     out: Box<dyn Write + Send>,
+    /// How long [`Launch::run`] sleeps between supervision passes.
+    pace: std::time::Duration,
 }

@@ -240,9 +240,124 @@ pub(crate) fn process_specs(
     Ok(out)
 }
 
+/// Makes `specs` a lockstep run: every process in the loop gets `--lockstep`, the world the
+/// list of their node names (`runs_task`: the launcher's task runner is one of them). Refused
+/// unless every module runs on the sim plugin inside the world process: a real bus, and the
+/// simulated CAN bus and servos, keep wall-clock time.
+pub(crate) fn lockstep(
+    spec: &ArmSpec,
+    cfg: &LaunchConfig,
+    specs: &mut [ProcessSpec],
+    runs_task: bool,
+) -> Result<(), LaunchError> {
+    for (i, u) in spec.units.iter().enumerate() {
+        if u.driver.plugin != "sim" {
+            return Err(LaunchError::Lockstep(format!(
+                "module {} drives with the `{}` plugin; a lockstep run needs every module on the sim plugin (its bus keeps wall-clock time)",
+                i + 1,
+                u.driver.plugin
+            )));
+        }
+    }
+    if !world_serves(spec) || !cfg.processes.contains(&ProcessKind::World) {
+        return Err(LaunchError::Lockstep(
+            "a lockstep run needs the world process (every module simulated in it, `world` among `[launch] processes`)".into(),
+        ));
+    }
+    if !cfg.processes.contains(&ProcessKind::Drivers) {
+        return Err(LaunchError::Lockstep(
+            "a lockstep run needs the driver hosts".into(),
+        ));
+    }
+    let mut names = Vec::new();
+    for p in specs.iter_mut() {
+        let node = match p.name.as_str() {
+            "logger" | "world" => continue,
+            "host" => "host-driver".to_string(),
+            n => n.to_string(),
+        };
+        p.args.push("--lockstep".into());
+        names.push(node);
+    }
+    let planner = specs.iter().any(|p| p.name == "planner");
+    if runs_task && planner {
+        names.push("launcher".into());
+    }
+    if let Some(world) = specs.iter_mut().find(|p| p.name == "world") {
+        world.args.extend([
+            "--lockstep".to_string(),
+            "--participants".to_string(),
+            names.join(","),
+        ]);
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn config(name: &str) -> (ArmSpec, std::path::PathBuf) {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../configs")
+            .join(name);
+        (pbt_model::load(&path).unwrap(), path)
+    }
+
+    fn spec_named(name: &str) -> ProcessSpec {
+        ProcessSpec {
+            name: name.into(),
+            program: PathBuf::from(name),
+            args: vec!["--config".into(), "a.toml".into()],
+            heartbeats: true,
+        }
+    }
+
+    #[test]
+    fn a_lockstep_run_gives_every_process_in_the_loop_its_flag_and_the_world_their_names() {
+        let (spec, _) = config("two_module_arm.toml");
+        let cfg = LaunchConfig::default();
+        let mut specs: Vec<ProcessSpec> = [
+            "logger",
+            "world",
+            "driver-1",
+            "driver-2",
+            "kinematics",
+            "dynamics",
+            "planner",
+        ]
+        .map(spec_named)
+        .into();
+        lockstep(&spec, &cfg, &mut specs, true).unwrap();
+        let world = &specs[1].args;
+        let at = world.iter().position(|a| a == "--participants").unwrap();
+        assert_eq!(
+            world[at + 1],
+            "driver-1,driver-2,kinematics,dynamics,planner,launcher"
+        );
+        assert!(!specs[0].args.contains(&"--lockstep".to_string()));
+        for p in &specs[1..] {
+            assert!(p.args.contains(&"--lockstep".to_string()), "{}", p.name);
+        }
+        // Without a task the launcher's runner takes no turns.
+        let mut specs: Vec<ProcessSpec> = ["world", "driver-1", "driver-2"].map(spec_named).into();
+        lockstep(&spec, &cfg, &mut specs, true).unwrap();
+        assert_eq!(specs[0].args.last().unwrap(), "driver-1,driver-2");
+    }
+
+    #[test]
+    fn a_lockstep_run_is_refused_for_a_module_on_a_bus() {
+        let (spec, _) = config("two_module_arm_can_sim.toml");
+        let mut specs: Vec<ProcessSpec> = ["world", "driver-1"].map(spec_named).into();
+        let e = lockstep(&spec, &LaunchConfig::default(), &mut specs, true)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("module 1 drives with the `myactuator-can` plugin")
+                && e.contains("sim plugin"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn a_restarted_logger_writes_a_new_file() {

@@ -45,6 +45,7 @@ impl Launch {
         if let Some(p) = &opts.processes {
             cfg.processes.clone_from(p);
         }
+        cfg.lockstep |= opts.lockstep;
         let ns = pbt_ipc::NamespaceArgs {
             namespace: opts.namespace.clone(),
         }
@@ -56,7 +57,10 @@ impl Launch {
                 .and_then(|p| p.parent().map(Path::to_path_buf))
                 .unwrap_or_else(|| PathBuf::from(".")),
         };
-        let specs = process_specs(&spec, &cfg, &ns, &opts.config, &bin_dir)?;
+        let mut specs = process_specs(&spec, &cfg, &ns, &opts.config, &bin_dir)?;
+        if cfg.lockstep {
+            crate::plan::lockstep(&spec, &cfg, &mut specs, opts.runs_task)?;
+        }
         let report = pbt_ipc::cleanup_dead_nodes(&ns)?;
         let node = Node::new(&ns, "launcher")?;
         let monitor = HeartbeatMonitor::new(&node)?;
@@ -94,6 +98,7 @@ impl Launch {
             states,
             started: Instant::now(),
             out,
+            pace: std::time::Duration::from_millis(10),
         };
         let cleaned = match (report.cleaned.len(), report.failed.len()) {
             (0, 0) => "no dead nodes to clean".to_string(),
@@ -126,6 +131,12 @@ impl Launch {
     /// The launcher's own IPC node (for task clients).
     pub fn node(&self) -> &Node {
         &self.node
+    }
+
+    /// How long [`Launch::run`] sleeps between supervision passes (10 ms by default; zero
+    /// when the `done` callback waits itself, as a lockstep task runner does).
+    pub fn set_pace(&mut self, pace: std::time::Duration) {
+        self.pace = pace;
     }
 
     /// The effective `[launch]` settings.

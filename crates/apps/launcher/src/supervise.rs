@@ -364,7 +364,7 @@ impl crate::Launch {
             if done(self) || duration.is_some_and(|d| t0.elapsed() >= d) {
                 return Ok(true);
             }
-            if !self.node.wait(Duration::from_millis(10)) || HANGUP.load(Ordering::SeqCst) {
+            if !self.node.wait(self.pace) || HANGUP.load(Ordering::SeqCst) {
                 self.say("pbt launch: signal received, shutting down");
                 return Ok(false);
             }

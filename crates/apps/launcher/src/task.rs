@@ -2,7 +2,7 @@
 //! (request-response) and executed by its executor; progress comes back as events.
 
 use crate::LaunchError;
-use pbt_ipc::{Client, Node, Publisher, Subscriber};
+use pbt_ipc::{Client, Detached, Node, Publisher, Subscriber};
 use pbt_model::{ArmSpec, Mode, ModeString};
 use pbt_msgs::{
     Event, EventKind, PlannerReply, PlannerRequest, ReplyStatus, RequestKind, CODE_GRIPPER,
@@ -306,26 +306,31 @@ pub struct TaskReport {
 
 enum Phase {
     Next,
+    /// A plan request is out; its reply becomes a trajectory to execute.
+    Planning {
+        pending: Detached<PlannerRequest, PlannerReply>,
+        name: String,
+        sent: Instant,
+        place: Option<[f64; 3]>,
+    },
     Executing {
         id: u64,
-        since: Instant,
+        since_ns: u64,
         timeout: Duration,
         /// A place step: where the object goes once the tool is there.
         place: Option<[f64; 3]>,
     },
     Waiting {
-        until: Instant,
+        until_ns: u64,
     },
     Gripper {
         close: bool,
-        since: Instant,
         since_ns: u64,
         place: Option<[f64; 3]>,
     },
     /// A place step's object let go: waiting for the world to show where it rests.
     Placed {
         at: [f64; 3],
-        since: Instant,
         since_ns: u64,
     },
     Done,
@@ -333,6 +338,15 @@ enum Phase {
 
 /// How long a gripper step may take before it fails.
 const GRIPPER_TIMEOUT: Duration = Duration::from_secs(3);
+
+/// How long the planner may take to answer a request (wall time: a plan holds a lockstep
+/// run's clock).
+const PLANNER_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Time since `since_ns` on the arm's clock (simulated in a lockstep run).
+fn elapsed(since_ns: u64) -> Duration {
+    Duration::from_nanos(pbt_msgs::monotonic_ns().saturating_sub(since_ns))
+}
 
 /// Runs a task step by step from the launcher's supervision loop.
 pub struct TaskRunner {
@@ -351,6 +365,8 @@ pub struct TaskRunner {
     index: usize,
     report: TaskReport,
     next_request: u64,
+    /// The runner's turns in a lockstep run.
+    turns: Option<pbt_ipc::lockstep::Participant>,
 }
 
 impl TaskRunner {
@@ -380,7 +396,50 @@ impl TaskRunner {
                 failure: None,
             },
             next_request: 1,
+            turns: None,
         })
+    }
+
+    /// Takes part in a lockstep run (stage `STAGE_TASKS`): from now on
+    /// [`TaskRunner::advance`] polls once per turn, on the world's clock.
+    pub fn join_lockstep(&mut self, node: &Node) -> Result<(), LaunchError> {
+        self.turns = Some(
+            pbt_ipc::lockstep::Participant::join(node, pbt_msgs::STAGE_TASKS)
+                .map_err(|e| LaunchError::Lockstep(pbt_ipc::error_chain(&e)))?,
+        );
+        Ok(())
+    }
+
+    /// What the launcher's loop calls: [`TaskRunner::poll`] once, or in a lockstep run once
+    /// per turn for up to `budget` of wall time (the launcher supervises in between).
+    pub fn advance(&mut self, node: &Node, out: &mut dyn std::io::Write, budget: Duration) {
+        let Some(mut turns) = self.turns.take() else {
+            self.poll(out);
+            return;
+        };
+        let until = Instant::now() + budget;
+        while !self.finished() {
+            let left = until.saturating_duration_since(Instant::now());
+            match turns.wait_turn(node, left) {
+                Ok(pbt_ipc::lockstep::Wait::Turn(t)) => {
+                    self.poll(out);
+                    // The last turn ends with leaving, not done: the world then holds its
+                    // clock after this tick in every run, not whenever the report arrives.
+                    if self.finished() {
+                        break;
+                    }
+                    if let Err(e) = turns.done(t.tick) {
+                        self.fail(format!("lockstep: {}", pbt_ipc::error_chain(&e)));
+                    }
+                }
+                Ok(_) => break,
+                Err(e) => self.fail(format!("lockstep: {}", pbt_ipc::error_chain(&e))),
+            }
+        }
+        // A finished runner leaves the run (the world stops waiting for it).
+        if !self.finished() {
+            self.turns = Some(turns);
+        }
     }
 
     /// The report so far.
@@ -436,12 +495,9 @@ impl TaskRunner {
         }
         match &self.phase {
             Phase::Done => {}
-            Phase::Placed {
-                at,
-                since,
-                since_ns,
-            } => {
-                let (at, since, since_ns) = (*at, *since, *since_ns);
+            Phase::Planning { .. } => self.poll_planning(),
+            Phase::Placed { at, since_ns } => {
+                let (at, since_ns) = (*at, *since_ns);
                 let fresh = self
                     .world
                     .as_deref()
@@ -484,7 +540,7 @@ impl TaskRunner {
                             ));
                         }
                     }
-                    _ if since.elapsed() > GRIPPER_TIMEOUT => self.fail(format!(
+                    _ if elapsed(since_ns) > GRIPPER_TIMEOUT => self.fail(format!(
                         "step {}: the world did not show {object:?} let go within {} s",
                         self.index + 1,
                         GRIPPER_TIMEOUT.as_secs()
@@ -494,11 +550,10 @@ impl TaskRunner {
             }
             Phase::Gripper {
                 close,
-                since,
                 since_ns,
                 place,
             } => {
-                let (close, since, since_ns, place) = (*close, *since, *since_ns, *place);
+                let (close, since_ns, place) = (*close, *since_ns, *place);
                 // Only a state measured after the command counts.
                 let fresh = self.gripper.filter(|g| g.header.stamp_ns > since_ns);
                 match fresh {
@@ -523,19 +578,18 @@ impl TaskRunner {
                             Some(at) => {
                                 self.phase = Phase::Placed {
                                     at,
-                                    since: Instant::now(),
                                     since_ns: pbt_msgs::monotonic_ns(),
                                 }
                             }
                             None => self.step_done(out),
                         }
                     }
-                    None if since.elapsed() > GRIPPER_TIMEOUT => self.fail(format!(
+                    None if elapsed(since_ns) > GRIPPER_TIMEOUT => self.fail(format!(
                         "step {}: no gripper answered within {} s (the world process simulates it; this launch has no world)",
                         self.index + 1,
                         GRIPPER_TIMEOUT.as_secs()
                     )),
-                    Some(g) if since.elapsed() > GRIPPER_TIMEOUT => self.fail(format!(
+                    Some(g) if elapsed(since_ns) > GRIPPER_TIMEOUT => self.fail(format!(
                         "step {}: the gripper stayed at {:.1} mm, not {:.1} mm, for {} s (a world stopped by a contact ignores commands)",
                         self.index + 1,
                         g.width_m * 1e3,
@@ -545,18 +599,18 @@ impl TaskRunner {
                     _ => {}
                 }
             }
-            Phase::Waiting { until } => {
-                if Instant::now() >= *until {
+            Phase::Waiting { until_ns } => {
+                if pbt_msgs::monotonic_ns() >= *until_ns {
                     self.step_done(out);
                 }
             }
             Phase::Executing {
                 id,
-                since,
+                since_ns,
                 timeout,
                 place,
             } => {
-                let (id, since, timeout, place) = (*id, *since, *timeout, *place);
+                let (id, since_ns, timeout, place) = (*id, *since_ns, *timeout, *place);
                 match done_id {
                     Some((d, Ok(()))) if d == id => match place {
                         Some(at) => self.gripper_step(false, Some(at)),
@@ -565,7 +619,7 @@ impl TaskRunner {
                     Some((d, Err(why))) if d == id => {
                         self.fail(format!("step {}: {why}", self.index + 1))
                     }
-                    _ if since.elapsed() > timeout => self.fail(format!(
+                    _ if elapsed(since_ns) > timeout => self.fail(format!(
                         "step {}: trajectory {id} not done after {:.1} s",
                         self.index + 1,
                         timeout.as_secs_f64()
@@ -590,9 +644,9 @@ impl TaskRunner {
                     self.task.steps.len()
                 );
                 if let Some(w) = step.wait {
+                    let wait = pbt_ipc::args::checked_seconds(w).unwrap_or_default();
                     self.phase = Phase::Waiting {
-                        until: Instant::now()
-                            + pbt_ipc::args::checked_seconds(w).unwrap_or_default(),
+                        until_ns: pbt_msgs::monotonic_ns().saturating_add(wait.as_nanos() as u64),
                     };
                 } else if let Some(g) = &step.gripper {
                     self.gripper_step(g == "close", None);
@@ -615,12 +669,11 @@ impl TaskRunner {
                         None => (step, None),
                     };
                     match self.request(&step) {
-                        Ok((id, dur)) => {
-                            self.phase = Phase::Executing {
-                                id,
-                                since: Instant::now(),
-                                timeout: pbt_ipc::args::checked_seconds(dur * 3.0 + 10.0)
-                                    .unwrap_or(Duration::from_secs(1_000_000)),
+                        Ok(pending) => {
+                            self.phase = Phase::Planning {
+                                pending,
+                                name,
+                                sent: Instant::now(),
                                 place,
                             };
                         }
@@ -645,7 +698,6 @@ impl TaskRunner {
         });
         self.phase = Phase::Gripper {
             close,
-            since: Instant::now(),
             since_ns: pbt_msgs::monotonic_ns(),
             place,
         };
@@ -695,8 +747,8 @@ impl TaskRunner {
         self.phase = Phase::Next;
     }
 
-    /// Asks the planner for the step, publishes the trajectory for execution.
-    fn request(&mut self, step: &Step) -> Result<(u64, f64), String> {
+    /// Sends the planner the step's request ([`TaskRunner::poll_planning`] takes the answer).
+    fn request(&mut self, step: &Step) -> Result<Detached<PlannerRequest, PlannerReply>, String> {
         let n = self.spec.n_units();
         let bits = |m: &str| -> Result<u8, String> {
             if m.eq_ignore_ascii_case("any") {
@@ -730,14 +782,51 @@ impl TaskRunner {
             req.modes_goal = bits(m)?;
         }
         let _ = n;
-        let pending = self
-            .client
-            .request(&req)
-            .map_err(|e| pbt_ipc::error_chain(&e))?;
-        let reply = pending
-            .wait(Duration::from_secs(10))
-            .map_err(|e| pbt_ipc::error_chain(&e))?
-            .ok_or_else(|| "the planner did not answer within 10 s".to_string())?;
+        self.client
+            .request_detached(&req)
+            .map_err(|e| pbt_ipc::error_chain(&e))
+    }
+
+    /// Looks for the planner's answer; a plan becomes the trajectory to execute.
+    fn poll_planning(&mut self) {
+        let Phase::Planning { pending, sent, .. } = &self.phase else {
+            return;
+        };
+        let outcome = match pending.try_receive() {
+            Ok(Some(reply)) => Some(self.execute(&reply)),
+            Ok(None) if sent.elapsed() > PLANNER_TIMEOUT => Some(Err(format!(
+                "the planner did not answer within {} s",
+                PLANNER_TIMEOUT.as_secs()
+            ))),
+            Ok(None) if !pending.is_connected() => {
+                Some(Err("the planner dropped the request".to_string()))
+            }
+            Ok(None) => None,
+            Err(e) => Some(Err(pbt_ipc::error_chain(&e))),
+        };
+        let Some(outcome) = outcome else {
+            return;
+        };
+        let Phase::Planning { name, place, .. } = std::mem::replace(&mut self.phase, Phase::Next)
+        else {
+            return;
+        };
+        match outcome {
+            Ok((id, dur)) => {
+                self.phase = Phase::Executing {
+                    id,
+                    since_ns: pbt_msgs::monotonic_ns(),
+                    timeout: pbt_ipc::args::checked_seconds(dur * 3.0 + 10.0)
+                        .unwrap_or(Duration::from_secs(1_000_000)),
+                    place,
+                };
+            }
+            Err(why) => self.fail(format!("{name}: {why}")),
+        }
+    }
+
+    /// Publishes a planner reply's trajectory for execution: its id and duration `[s]`.
+    fn execute(&self, reply: &PlannerReply) -> Result<(u64, f64), String> {
         if reply.status() != ReplyStatus::Ok {
             return Err(format!(
                 "planner: {} ({})",

@@ -1,10 +1,36 @@
 //! The one clock every stamp of the arm is read from.
 
-/// `CLOCK_MONOTONIC` now `[ns]`: system-wide, so stamps compare across processes (and with
-/// Python's `time.monotonic_ns()`). Returns 0 in the impossible case that the clock is
-/// unavailable.
-#[allow(unsafe_code)]
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// The lockstep time of this process `[ns]`; 0: none, the clock is `CLOCK_MONOTONIC`.
+static LOCKSTEP_NS: AtomicU64 = AtomicU64::new(0);
+
+/// The arm's clock now `[ns]`: `CLOCK_MONOTONIC` ([`wall_monotonic_ns`]), system-wide, so stamps
+/// compare across processes (and with Python's `time.monotonic_ns()`); in a lockstep run, the
+/// simulated time of the current turn ([`set_lockstep_ns`]), so that every stamp, age and
+/// timeout of the run is the same however fast the machine ran it.
 pub fn monotonic_ns() -> u64 {
+    match LOCKSTEP_NS.load(Ordering::Relaxed) {
+        0 => wall_monotonic_ns(),
+        t => t,
+    }
+}
+
+/// Makes [`monotonic_ns`] read `ns` (a lockstep turn's simulated time, > 0) in this process;
+/// 0 gives it back to `CLOCK_MONOTONIC`.
+pub fn set_lockstep_ns(ns: u64) {
+    LOCKSTEP_NS.store(ns, Ordering::Relaxed);
+}
+
+/// True while [`monotonic_ns`] reads lockstep time.
+pub fn in_lockstep() -> bool {
+    LOCKSTEP_NS.load(Ordering::Relaxed) != 0
+}
+
+/// `CLOCK_MONOTONIC` now `[ns]`, whatever the run: what sleeps and wall-time budgets use.
+/// Returns 0 in the impossible case that the clock is unavailable.
+#[allow(unsafe_code)]
+pub fn wall_monotonic_ns() -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
@@ -25,5 +51,17 @@ mod tests {
         std::thread::sleep(std::time::Duration::from_millis(2));
         let b = super::monotonic_ns();
         assert!(b >= a + 2_000_000, "{a} {b}");
+    }
+
+    #[test]
+    fn lockstep_time_replaces_the_clock_until_cleared() {
+        super::set_lockstep_ns(5_000_000);
+        assert_eq!(super::monotonic_ns(), 5_000_000);
+        assert!(super::in_lockstep());
+        assert!(super::wall_monotonic_ns() != 5_000_000);
+        super::set_lockstep_ns(0);
+        assert!(!super::in_lockstep());
+        let (a, b) = (super::wall_monotonic_ns(), super::monotonic_ns());
+        assert!(b >= a && b - a < 1_000_000_000, "{a} {b}");
     }
 }

@@ -7,7 +7,7 @@
 pub mod pinocchio;
 pub mod process;
 
-pub use process::{alive, bin_dir, kill9, namespace, shm_files, Launcher};
+pub use process::{alive, bin_dir, kill9, namespace, shm_files, term, Launcher};
 
 use std::path::PathBuf;
 use std::time::Duration;

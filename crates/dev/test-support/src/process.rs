@@ -211,6 +211,14 @@ pub fn alive(pid: u32) -> bool {
     pbt_ipc::process_alive(pid)
 }
 
+/// Sends SIGTERM (an orderly stop).
+pub fn term(pid: u32) {
+    // SAFETY: kill(2) on a pid this test started or read from the launcher's output.
+    unsafe {
+        libc::kill(pid as libc::pid_t, libc::SIGTERM);
+    }
+}
+
 /// Sends SIGKILL.
 pub fn kill9(pid: u32) {
     // SAFETY: kill(2) on a pid this test started or read from the launcher's output.

@@ -82,6 +82,10 @@ pub struct ArmArgs {
     #[command(flatten)]
     #[allow(missing_docs)]
     pub namespace: NamespaceArgs,
+    /// Take part in a lockstep run (`pbt launch --lockstep`): run once per turn of the world
+    /// process, on its simulated clock.
+    #[arg(long)]
+    pub lockstep: bool,
 }
 
 /// Why an arm's config or namespace could not be read.

@@ -114,6 +114,9 @@ pub enum SampleLoopError {
     /// A heartbeat could not be sent.
     #[error(transparent)]
     Send(#[from] SendError),
+    /// The lockstep turns failed.
+    #[error("lockstep: {0}")]
+    Lockstep(crate::lockstep::LockstepError),
 }
 
 /// Waking subscribers to every module's state.
@@ -165,6 +168,35 @@ pub fn run_on_samples<T: pbt_msgs::Message, E: From<SampleLoopError>>(
     };
     beat(&mut hb, NodeRunState::Running, &stats)?;
     let mut next_hb = Instant::now() + Duration::from_millis(100);
+    if let Some(stage) = node.lockstep() {
+        // Lockstep: one step per turn, after the stages that feed this one.
+        let mut turns =
+            crate::lockstep::Participant::join(node, stage).map_err(SampleLoopError::Lockstep)?;
+        loop {
+            match turns
+                .wait_turn(node, Duration::from_millis(100))
+                .map_err(SampleLoopError::Lockstep)?
+            {
+                crate::lockstep::Wait::Turn(t) => {
+                    let start = Instant::now();
+                    if step()? {
+                        stats.record(t.sim_time_ns, 0, start.elapsed().as_nanos() as u64);
+                    }
+                    turns.done(t.tick).map_err(SampleLoopError::Lockstep)?;
+                }
+                crate::lockstep::Wait::Timeout => {}
+                crate::lockstep::Wait::Shutdown => break,
+            }
+            if Instant::now() >= next_hb {
+                beat(&mut hb, NodeRunState::Running, &stats)?;
+                next_hb = Instant::now() + Duration::from_millis(100);
+            }
+        }
+        drop(turns);
+        beat(&mut hb, NodeRunState::Stopping, &stats)?;
+        drop(guards);
+        return Ok(stats);
+    }
     loop {
         let awake = node.wait_events(&waitset, idle, |_| CallbackProgression::Continue);
         if !awake {

@@ -309,6 +309,9 @@ impl Node {
         let mut hb = self.heartbeat_sender()?;
         let mut stats = CycleStats::new(period);
         hb.send(NodeRunState::Starting, &stats)?;
+        if let Some(stage) = self.lockstep() {
+            return self.run_turns(opts, stage, hb, stats, f);
+        }
         let heartbeat_every_ns = duration_ns(opts.heartbeat_every);
         let t0_ns = monotonic_ns();
         let mut next_hb_ns = t0_ns;
@@ -368,6 +371,73 @@ impl Node {
                 break StopReason::Requested;
             }
         };
+        hb.send(NodeRunState::Stopping, &stats)?;
+        Ok(CycleSummary { reason, stats })
+    }
+}
+
+impl Node {
+    /// [`Node::run_cycle`] in a lockstep run: one cycle per turn of `stage`, indexed by the
+    /// tick, scheduled at the tick's simulated time (never late: the world waits).
+    fn run_turns<F, E>(
+        &self,
+        opts: &CycleOptions,
+        stage: u8,
+        mut hb: HeartbeatSender,
+        mut stats: CycleStats,
+        mut f: F,
+    ) -> Result<CycleSummary, RunError>
+    where
+        F: FnMut(&mut Cycle<'_>) -> Result<Flow, E>,
+        E: Into<Box<dyn std::error::Error + Send + Sync>>,
+    {
+        let lockstep = |e: crate::lockstep::LockstepError| RunError::Cycle {
+            node: self.name.clone(),
+            cycle: 0,
+            source: Box::new(e),
+        };
+        let mut turns = crate::lockstep::Participant::join(self, stage).map_err(lockstep)?;
+        let mut next_hb = Instant::now() + opts.heartbeat_every;
+        let reason = loop {
+            if opts.max_cycles.is_some_and(|m| stats.cycles >= m) {
+                break StopReason::MaxCycles;
+            }
+            let turn = match turns
+                .wait_turn(self, opts.heartbeat_every)
+                .map_err(lockstep)?
+            {
+                crate::lockstep::Wait::Turn(t) => t,
+                crate::lockstep::Wait::Timeout => {
+                    hb.send(NodeRunState::Running, &stats)?;
+                    next_hb = Instant::now() + opts.heartbeat_every;
+                    continue;
+                }
+                crate::lockstep::Wait::Shutdown => break StopReason::Signal,
+            };
+            let started = Instant::now();
+            let mut cycle = Cycle {
+                node: self,
+                index: turn.tick,
+                scheduled_ns: turn.sim_time_ns,
+                lateness_ns: 0,
+                stats: &stats,
+            };
+            let flow = f(&mut cycle).map_err(|e| RunError::Cycle {
+                node: self.name.clone(),
+                cycle: turn.tick,
+                source: e.into(),
+            })?;
+            stats.record(turn.sim_time_ns, 0, duration_ns(started.elapsed()));
+            turns.done(turn.tick).map_err(lockstep)?;
+            if Instant::now() >= next_hb {
+                hb.send(NodeRunState::Running, &stats)?;
+                next_hb = Instant::now() + opts.heartbeat_every;
+            }
+            if flow == Flow::Stop {
+                break StopReason::Requested;
+            }
+        };
+        drop(turns);
         hb.send(NodeRunState::Stopping, &stats)?;
         Ok(CycleSummary { reason, stats })
     }

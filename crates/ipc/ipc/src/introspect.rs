@@ -11,8 +11,8 @@ use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as Sta
 use iceoryx2::service::Service as _;
 use pbt_msgs::{
     ArmKinematics, DynamicsOutput, Event, GripperCommand, GripperState, Heartbeat, HostCommand,
-    HostState, Message, ModuleCommand, ModuleState, Namespace, PlannerReply, PlannerRequest, Topic,
-    TrajectorySegment, WorldState,
+    HostState, LockstepDone, LockstepTurn, Message, ModuleCommand, ModuleState, Namespace,
+    PlannerReply, PlannerRequest, Topic, TrajectorySegment, WorldState,
 };
 use serde_json::{json, Value};
 
@@ -47,7 +47,9 @@ fn dispatch<V: Visitor>(type_name: &str, v: V) -> Option<V::Output> {
         HostState,
         HostCommand,
         GripperCommand,
-        GripperState
+        GripperState,
+        LockstepTurn,
+        LockstepDone
     );
     None
 }

@@ -18,6 +18,7 @@
 //!   [`OpenError::IncompatibleVersion`] ("incompatible message version … uses
 //!   pbt::ModuleState.v2, the service carries pbt::ModuleState.v1").
 //! - [`introspect`]: `topics`, `echo`, `hz`, `nodes` as functions taking a writer.
+//! - [`lockstep`]: runs in which the world process is every node's clock (`--lockstep`).
 //!
 //! ```no_run
 //! use pbt_ipc::{Flow, CycleOptions, Node};
@@ -44,6 +45,7 @@ pub mod driver;
 mod error;
 mod health;
 pub mod introspect;
+pub mod lockstep;
 mod node;
 mod pubsub;
 pub mod realtime;
@@ -67,7 +69,7 @@ pub use node::{
     NodeInfo, NodeLife, NodeOptions,
 };
 pub use pubsub::{Publisher, Received, SendReport, SeqStatus, Subscriber, SubscriberStats};
-pub use rpc::{Client, IncomingRequest, PendingReply, Reply, Server};
+pub use rpc::{Client, Detached, IncomingRequest, PendingReply, Reply, Server};
 pub use sweep::namespace_files;
 
 /// The iceoryx2 crate this layer is built on (same version for every user).

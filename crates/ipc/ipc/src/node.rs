@@ -342,6 +342,7 @@ pub struct Node {
     pub(crate) started: Instant,
     cleanup: CleanupReport,
     stop: Cell<bool>,
+    lockstep: Cell<Option<u8>>,
     // Declared last: dropped after `inner`. Every port holds a clone too, so the check runs
     // once the node and all its ports are gone, whatever the drop order.
     pub(crate) release: std::sync::Arc<DomainRelease>,
@@ -433,6 +434,7 @@ impl Node {
             started: Instant::now(),
             cleanup,
             stop: Cell::new(false),
+            lockstep: Cell::new(None),
         };
         if opts.handle_signals {
             // iceoryx2 installs its handler on first use; do it now, not at the first wait,
@@ -441,6 +443,18 @@ impl Node {
             crate::signals::install();
         }
         Ok(node)
+    }
+
+    /// Makes this node a participant of a lockstep run at `stage` (`pbt_msgs::STAGE_*`): its
+    /// [`Node::run_cycle`] and [`crate::arm::run_on_samples`] loops then run once per turn of
+    /// the world instead of on their own clock (see [`crate::lockstep`]).
+    pub fn set_lockstep(&self, stage: u8) {
+        self.lockstep.set(Some(stage));
+    }
+
+    /// The node's lockstep stage, `None` when it runs on its own clock.
+    pub fn lockstep(&self) -> Option<u8> {
+        self.lockstep.get()
     }
 
     /// The arm.

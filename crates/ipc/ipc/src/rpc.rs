@@ -137,6 +137,49 @@ impl<Req: Message, Resp: Message> Client<Req, Resp> {
     }
 }
 
+impl<Req: Message, Resp: Message> Client<Req, Resp> {
+    /// Sends `request` as [`Client::request`] does, and returns a handle that does not borrow
+    /// the client: a caller that must not block (a loop with other work, a lockstep turn)
+    /// keeps it and looks for the reply with [`Detached::try_receive`] later.
+    pub fn request_detached(&self, request: &Req) -> Result<Detached<Req, Resp>, SendError> {
+        let PendingReply { pending, .. } = self.request(request)?;
+        Ok(Detached {
+            name: self.name.clone(),
+            pending,
+        })
+    }
+}
+
+/// A sent request whose replies are looked for without the client ([`Client::request_detached`]).
+pub struct Detached<Req: Message, Resp: Message> {
+    name: String,
+    pending: PendingResponse<ipc::Service, Req, (), Resp, ()>,
+}
+
+impl<Req: Message, Resp: Message> fmt::Debug for Detached<Req, Resp> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Detached")
+            .field("service", &self.name)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<Req: Message, Resp: Message> Detached<Req, Resp> {
+    /// The next reply if one arrived.
+    pub fn try_receive(&self) -> Result<Option<Reply<Resp>>, ReceiveError> {
+        let r = self.pending.receive().map_err(|e| ReceiveError::Receive {
+            service: self.name.clone(),
+            cause: Box::new(e),
+        })?;
+        Ok(r.map(|response| Reply { response }))
+    }
+
+    /// False once every server that got the request dropped it without (further) replies.
+    pub fn is_connected(&self) -> bool {
+        self.pending.is_connected()
+    }
+}
+
 /// A reply, still in shared memory; dereferences to the message.
 pub struct Reply<Resp: Message> {
     response: Response<ipc::Service, Resp, ()>,

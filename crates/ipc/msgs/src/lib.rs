@@ -13,7 +13,7 @@
 //! - Health: [`Heartbeat`], [`Event`].
 //! - The host arm: [`HostState`], [`HostCommand`]; the gripper: [`GripperCommand`],
 //!   [`GripperState`].
-//! - The simulated world: [`WorldState`].
+//! - The simulated world: [`WorldState`]; lockstep runs: [`LockstepTurn`], [`LockstepDone`].
 //! - Names: [`Namespace`] builds every service name, [`Topic`] / [`RpcTopic`] bind a name to its
 //!   types.
 //!
@@ -40,6 +40,7 @@ mod driver;
 mod gripper;
 mod health;
 mod host;
+mod lockstep;
 mod message;
 mod module;
 mod names;
@@ -60,6 +61,10 @@ pub use health::{
     JITTER_BUCKET_EDGES_NS, SEVERITY_CRITICAL, SEVERITY_INFO, SEVERITY_WARNING,
 };
 pub use host::{HostCommand, HostState};
+pub use lockstep::{
+    LockstepDone, LockstepReport, LockstepTurn, LAST_STAGE, STAGE_DRIVERS, STAGE_DYNAMICS,
+    STAGE_KINEMATICS, STAGE_PLANNER, STAGE_TASKS, STAGE_WORLD,
+};
 pub use message::{monotonic_ns, split_type_name, Header, Message, TypeLayout};
 pub use module::{
     fault, mode_code, mode_from_code, Clutch, Control, ModuleCommand, ModuleState, MotorState,
@@ -116,6 +121,8 @@ layouts! {
     HostCommand => 128, 8;
     GripperCommand => 24, 8;
     GripperState => 128, 8;
+    LockstepTurn => 40, 8;
+    LockstepDone => 80, 8;
 }
 
 /// The layout entry for a type name, `None` for a type this build does not know.

@@ -161,6 +161,16 @@ impl Namespace {
         self.topic("world/state")
     }
 
+    /// `pbt/<arm>/lockstep/turn`: whose turn it is in a lockstep run.
+    pub fn lockstep_turn(&self) -> Topic<crate::LockstepTurn> {
+        self.topic("lockstep/turn")
+    }
+
+    /// `pbt/<arm>/lockstep/done`: the participants' reports in a lockstep run.
+    pub fn lockstep_done(&self) -> Topic<crate::LockstepDone> {
+        self.topic("lockstep/done")
+    }
+
     /// `pbt/<arm>/kinematics`.
     pub fn kinematics(&self) -> Topic<ArmKinematics> {
         self.topic("kinematics")

@@ -96,6 +96,13 @@ pub const EVENTS: Qos = Qos {
     wake: true,
 };
 
+/// Lockstep reports: every participant publishes, the world reads each one (lossless).
+pub const LOCKSTEP_DONE: Qos = Qos {
+    max_publishers: 32,
+    max_nodes: 48,
+    ..LOSSLESS
+};
+
 /// Settings of one request-response service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct RpcQos {

@@ -8,6 +8,7 @@ use pbt_ipc::{
     Server, Subscriber,
 };
 use pbt_model::{ArmSpec, Mode};
+use pbt_msgs::Message as _;
 use pbt_msgs::REQUEST_RELEASE;
 use pbt_msgs::{
     DriverReply, DriverRequest, Event, EventKind, FixedStr, ModuleCommand, ModuleState, Namespace,
@@ -65,6 +66,10 @@ pub struct HostOptions {
     /// otherwise from the kinematics process's newest sample when the arm runs. By default,
     /// `None`.
     pub resume_from: Option<(f64, f64, Mode)>,
+    /// Take part in a lockstep run (`pbt launch --lockstep`): one cycle per turn of the world
+    /// process, on its clock; the run's end reports a digest of every state published. By
+    /// default, `false`.
+    pub lockstep: bool,
 }
 
 impl HostOptions {
@@ -87,6 +92,7 @@ impl HostOptions {
             resume_from: None,
             verbose: true,
             rt_priority: None,
+            lockstep: false,
         }
     }
 }
@@ -135,6 +141,8 @@ struct Probation {
 /// The mutable state of the loop, apart from the IPC ports.
 struct State {
     module: usize,
+    /// FNV-1a over the JSON of every state published, and their count (lockstep runs).
+    digest: Option<(u64, u64)>,
     ctl: Controller,
     current: DriverInstance,
     current_path: PathBuf,
@@ -562,8 +570,14 @@ impl State {
 
     /// Publishes the module state and the cycle's events.
     fn publish(&mut self, ports: &Ports) {
-        let s = *self.ctl.state();
-        let _ = ports.state.publish_stamped(&s, s.header.stamp_ns);
+        let mut s = *self.ctl.state();
+        if let Ok(r) = ports.state.publish_stamped(&s, s.header.stamp_ns) {
+            if let Some((hash, n)) = &mut self.digest {
+                s.header.sequence = r.sequence;
+                *hash = fnv1a(*hash, s.to_json().to_string().as_bytes());
+                *n += 1;
+            }
+        }
         for e in std::mem::take(&mut self.events) {
             let _ = ports.events_out.publish(&e);
         }
@@ -770,6 +784,17 @@ fn handover_at(p: &ModuleParams, phi: f64, theta: f64, mode: Mode) -> HandOver {
     }
 }
 
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// 64-bit FNV-1a of `bytes`, continuing from `hash`.
+fn fnv1a(mut hash: u64, bytes: &[u8]) -> u64 {
+    for b in bytes {
+        hash ^= u64::from(*b);
+        hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    hash
+}
+
 fn wake_ns(rate_hz: f64) -> u64 {
     (1e9 / rate_hz.clamp(1.0, 100_000.0)) as u64
 }
@@ -837,8 +862,12 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
     let period_ns = wake_ns(opts.rate_hz);
     let mut cycle_opts = CycleOptions::new(Duration::from_nanos(period_ns));
     cycle_opts.max_cycles = opts.max_cycles;
+    if opts.lockstep {
+        node.set_lockstep(pbt_msgs::STAGE_DRIVERS);
+    }
     let mut st = State {
         module: k,
+        digest: opts.lockstep.then_some((FNV_OFFSET, 0)),
         ctl: Controller::new(params, opts.controller),
         current,
         current_path: path.clone(),
@@ -951,6 +980,11 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         "stopped after {} cycles ({} missed), {} swaps, {} refused",
         summary.stats.cycles, summary.stats.missed_cycles, st.report_swaps, st.report_refused
     ));
+    if let Some((hash, n)) = st.digest {
+        st.say(&format!(
+            "lockstep: {n} states published, digest {hash:016x}"
+        ));
+    }
     Ok(RunReport {
         summary,
         swaps: st.report_swaps,

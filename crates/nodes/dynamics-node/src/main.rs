@@ -41,6 +41,9 @@ fn run(args: Args) -> Result<()> {
     let (mut spec, ns) = args.node.load()?;
     let base_payload = spec.payload;
     let node = pbt_ipc::Node::new(&ns, "dynamics")?;
+    if args.node.lockstep {
+        node.set_lockstep(pbt_msgs::STAGE_DYNAMICS);
+    }
     // What the gripper holds loads the arm: the payload follows the gripper's state.
     let gripper = node.subscriber(&ns.gripper_state())?;
     let n = spec.n_units();

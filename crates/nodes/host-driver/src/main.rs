@@ -142,6 +142,9 @@ fn run(args: Args) -> Result<()> {
         other => bail!("unknown --backend {other:?}: use sim"),
     };
     let node = pbt_ipc::Node::new(&ns, "host-driver")?;
+    if args.node.lockstep {
+        node.set_lockstep(pbt_msgs::STAGE_DRIVERS);
+    }
     let commands = node.subscriber(&ns.host_command())?;
     let state = node.publisher(&ns.host_state())?;
     let dynamics = node.subscriber(&ns.dynamics())?;

@@ -40,6 +40,9 @@ fn main() -> std::process::ExitCode {
 fn run(args: Args) -> Result<()> {
     let (spec, ns) = args.node.load()?;
     let node = pbt_ipc::Node::new(&ns, "kinematics")?;
+    if args.node.lockstep {
+        node.set_lockstep(pbt_msgs::STAGE_KINEMATICS);
+    }
     let arm = Arm::new(&spec);
     let subs = module_state_subscribers(&node, &ns, spec.n_units())?;
     let host = pbt_ipc::arm::host_state_subscriber(&node, &ns, &spec)?;

@@ -130,6 +130,9 @@ fn reply_error(req: &PlannerRequest, status: ReplyStatus, msg: &str) -> PlannerR
 fn run(args: Args) -> Result<()> {
     let (spec, ns) = args.node.load()?;
     let node = pbt_ipc::Node::new(&ns, "planner")?;
+    if args.node.lockstep {
+        node.set_lockstep(pbt_msgs::STAGE_PLANNER);
+    }
     let arm = Arm::new(&spec);
     let planner =
         Planner::new(arm.clone()).with_torque_limit(pbt_planning::MotorTorqueLimit::new(&spec)?);
@@ -183,7 +186,12 @@ fn run(args: Args) -> Result<()> {
         .fold(f64::INFINITY, f64::min)
         .min(2.0);
     let resume_amax = 2.0 * resume_vmax;
-    let mut next_id = (u64::from(std::process::id()) << 20) + 1;
+    // Trajectory ids: unique per planner life; in a lockstep run the same in every run.
+    let mut next_id = if args.node.lockstep {
+        (1 << 20) + 1
+    } else {
+        (u64::from(std::process::id()) << 20) + 1
+    };
     let period = Duration::from_secs_f64(1.0 / f64::from(args.rate_hz.max(1)));
     let period_ns = period.as_nanos() as u64;
     let stale_ns = args.stale_ms * 1_000_000;

@@ -42,6 +42,11 @@ struct Args {
     /// drivers' `[launch] rt_priority`.
     #[arg(long, default_value_t = 0)]
     rt_priority: i32,
+    /// With `--lockstep`: the node names of every process in the loop (driver-1, …,
+    /// kinematics, dynamics, planner, the launcher's task runner); the world steps only once
+    /// each has had its turn, and starts only once all have joined.
+    #[arg(long, value_delimiter = ',', requires = "lockstep")]
+    participants: Vec<String>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -189,6 +194,7 @@ fn run(args: Args) -> Result<()> {
     let mut opts = CycleOptions::new(period);
     opts.max_cycles = args.max_steps;
     let mut reading = ModuleReading::default();
+    let mut at_rest: Vec<State> = Vec::new();
     let mut state = State {
         module: 0,
         step: 0,
@@ -203,7 +209,9 @@ fn run(args: Args) -> Result<()> {
     let mut last_index: Option<u64> = None;
     let mut step: u64 = 0;
     let mut was_touching = false;
-    node.run_cycle(&opts, |cycle| -> Result<Flow> {
+    let lockstep = args.node.lockstep;
+    let period_ns = period.as_nanos() as u64;
+    let mut step_world = |slots: u64| -> Result<()> {
         link.poll(|c| {
             let k = usize::from(c.module);
             let done = if k == 0 {
@@ -223,34 +231,46 @@ fn run(args: Args) -> Result<()> {
                 eprintln!("pbt-sim-world: refused a gripper command: {e}");
             }
         }
-        // Missed slots are simulated, up to 50 ms at once: after a longer stall the world
-        // goes on from where it was rather than leaping ahead on old setpoints.
-        let slots = last_index.map_or(1, |l| cycle.index.saturating_sub(l).clamp(1, MAX_CATCH_UP));
-        last_index = Some(cycle.index);
-        world.step(slots as f64 * period.as_secs_f64())?;
-        step += 1;
+        if slots > 0 {
+            world.step(slots as f64 * period.as_secs_f64())?;
+            step += 1;
+        }
         let now = pbt_msgs::monotonic_ns();
         let sim_ns = (world.time_s() * 1e9) as u64;
         let stopped = world.stopped();
-        for k in 1..=n {
-            world.read_module(k, &mut reading)?;
-            state.module = k as u16;
-            state.step = step;
-            state.sim_time_ns = sim_ns;
-            state.clutch = reading.clutch.unwrap_or(ClutchState::Released);
-            state.stopped = stopped;
-            state.fault_flags = reading.fault_flags | if stopped { fault::CONTACT } else { 0 };
-            std::mem::swap(&mut state.motors, &mut reading.motors);
-            std::mem::swap(&mut state.fault_text, &mut reading.fault_text);
-            link.send_state(&state)?;
-        }
-        if host_dof > 0 {
-            world.read_host(&mut state.motors);
-            state.module = 0;
-            state.clutch = ClutchState::Released;
-            state.fault_flags = if stopped { fault::CONTACT } else { 0 };
-            state.fault_text.clear();
-            link.send_state(&state)?;
+        // Unstepped (a lockstep run waiting for its participants): the first reading again,
+        // so that the noise generator is drawn from the same number of times in every run.
+        if slots == 0 && !at_rest.is_empty() {
+            for s in &at_rest {
+                link.send_state(s)?;
+            }
+        } else {
+            for k in 1..=n {
+                world.read_module(k, &mut reading)?;
+                state.module = k as u16;
+                state.step = step;
+                state.sim_time_ns = sim_ns;
+                state.clutch = reading.clutch.unwrap_or(ClutchState::Released);
+                state.stopped = stopped;
+                state.fault_flags = reading.fault_flags | if stopped { fault::CONTACT } else { 0 };
+                std::mem::swap(&mut state.motors, &mut reading.motors);
+                std::mem::swap(&mut state.fault_text, &mut reading.fault_text);
+                link.send_state(&state)?;
+                if slots == 0 {
+                    at_rest.push(state.clone());
+                }
+            }
+            if host_dof > 0 {
+                world.read_host(&mut state.motors);
+                state.module = 0;
+                state.clutch = ClutchState::Released;
+                state.fault_flags = if stopped { fault::CONTACT } else { 0 };
+                state.fault_text.clear();
+                link.send_state(&state)?;
+                if slots == 0 {
+                    at_rest.push(state.clone());
+                }
+            }
         }
         let describe = |c: &pbt_world::WorldContact| match c.other {
             Touched::Object(o) => {
@@ -268,6 +288,7 @@ fn run(args: Args) -> Result<()> {
                 n_units: n as u8,
                 n_contacts: contacts.len().min(MAX_CONTACTS) as u8,
                 stopped: u8::from(stopped),
+                lockstep: u8::from(lockstep),
                 ..WorldState::default()
             };
             for (o, q) in w.q.iter_mut().zip(world.q()) {
@@ -340,7 +361,108 @@ fn run(args: Args) -> Result<()> {
             })?;
         }
         was_touching = touching;
+        Ok(())
+    };
+    if lockstep {
+        return run_lockstep(&node, &args.participants, period_ns, &mut step_world);
+    }
+    node.run_cycle(&opts, |cycle| -> Result<Flow> {
+        // Missed slots are simulated, up to 50 ms at once: after a longer stall the world
+        // goes on from where it was rather than leaping ahead on old setpoints.
+        let slots = last_index.map_or(1, |l| cycle.index.saturating_sub(l).clamp(1, MAX_CATCH_UP));
+        last_index = Some(cycle.index);
+        step_world(slots)?;
         Ok(Flow::Continue)
     })?;
+    Ok(())
+}
+
+/// The world as the clock of a lockstep run: waits until every participant has joined
+/// (answering the plugins meanwhile), then per tick steps once and runs the tick's turns.
+fn run_lockstep(
+    node: &pbt_ipc::Node,
+    participants: &[String],
+    period_ns: u64,
+    step_world: &mut dyn FnMut(u64) -> Result<()>,
+) -> Result<()> {
+    use pbt_ipc::lockstep::{Coordinator, Stages, EPOCH_NS};
+    anyhow::ensure!(
+        !participants.is_empty(),
+        "--lockstep needs --participants (the node names of the processes in the loop)"
+    );
+    let mut coordinator = Coordinator::new(node, participants)?;
+    let mut hb = node.heartbeat_sender()?;
+    let mut stats = pbt_ipc::CycleStats::new(Duration::from_nanos(period_ns));
+    let mut next_hb = Instant::now();
+    let mut beat = |hb: &mut pbt_ipc::HeartbeatSender, stats: &pbt_ipc::CycleStats| -> Result<()> {
+        if Instant::now() >= next_hb {
+            hb.send(pbt_msgs::NodeRunState::Running, stats)?;
+            next_hb = Instant::now() + Duration::from_millis(100);
+        }
+        Ok(())
+    };
+    let mut notice = |text: String| eprintln!("pbt-sim-world: lockstep: {text}");
+    pbt_model::clock::set_lockstep_ns(EPOCH_NS);
+    let waiting_since = Instant::now();
+    let mut told = Instant::now();
+    loop {
+        coordinator.poll(&mut notice)?;
+        let missing = coordinator.missing();
+        if missing.is_empty() {
+            break;
+        }
+        if !node.wait(Duration::ZERO) {
+            return Ok(());
+        }
+        if told.elapsed() >= Duration::from_secs(5) {
+            notice(format!(
+                "waited {:.0} s for {} to join",
+                waiting_since.elapsed().as_secs_f64(),
+                missing.join(", ")
+            ));
+            told = Instant::now();
+        }
+        // Not stepping: the plugins' hellos are answered with the state at rest.
+        step_world(0)?;
+        beat(&mut hb, &stats)?;
+        coordinator.wait(Duration::from_millis(1))?;
+    }
+    eprintln!(
+        "pbt-sim-world: lockstep: {} participant(s) joined in {} ms; stepping",
+        participants.len(),
+        waiting_since.elapsed().as_millis()
+    );
+    let mut tick: u64 = 0;
+    loop {
+        coordinator.poll(&mut notice)?;
+        if coordinator.holding() {
+            // A participant left (its task ended, or it stopped): no step until it is back.
+            if !node.wait(Duration::ZERO) {
+                break;
+            }
+            beat(&mut hb, &stats)?;
+            coordinator.wait(Duration::from_millis(10))?;
+            continue;
+        }
+        let started = Instant::now();
+        tick += 1;
+        let now = EPOCH_NS + tick * period_ns;
+        pbt_model::clock::set_lockstep_ns(now);
+        step_world(1)?;
+        let mut idle = || -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+            beat(&mut hb, &stats).map_err(|e| e.into())
+        };
+        match coordinator
+            .run_stages(node, tick, now, &mut idle, &mut notice)
+            .map_err(|e| anyhow::anyhow!(e))?
+        {
+            Stages::Done | Stages::Held => {}
+            Stages::Shutdown => break,
+        }
+        stats.record(now, 0, started.elapsed().as_nanos() as u64);
+        beat(&mut hb, &stats)?;
+    }
+    let _ = hb.send(pbt_msgs::NodeRunState::Stopping, &stats);
+    eprintln!("pbt-sim-world: lockstep: stopped after {tick} ticks");
     Ok(())
 }

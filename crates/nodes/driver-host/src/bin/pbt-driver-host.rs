@@ -58,6 +58,10 @@ struct RunArgs {
     /// Stop after this many seconds.
     #[arg(long)]
     duration_s: Option<f64>,
+    /// Take part in a lockstep run (`pbt launch --lockstep`): one cycle per turn of the world
+    /// process, on its simulated clock.
+    #[arg(long)]
+    lockstep: bool,
 }
 
 #[derive(Subcommand)]
@@ -146,6 +150,7 @@ fn host(a: RunArgs) -> Result<()> {
     opts.rt_priority = (a.rt_priority != 0).then_some(a.rt_priority);
     opts.start_estopped = a.start_estopped;
     opts.resume_from = a.resume_from;
+    opts.lockstep = a.lockstep;
     opts.controller.watchdog = Duration::from_millis(a.watchdog_ms);
     opts.max_cycles = a.duration_s.map(|s| (s * a.rate_hz).ceil() as u64);
     pbt_driver_host::run(opts)?;
