@@ -190,6 +190,7 @@ impl Coordinator {
     pub fn poll(&mut self, notice: &mut dyn FnMut(String)) -> Result<(), LockstepError> {
         while let Some(r) = self.reports.next()? {
             let r = *r.value();
+            let holding = self.holding();
             let name = r.participant.as_str().to_string();
             let tick = self.tick;
             let Some(m) = self.members.get_mut(&name) else {
@@ -214,7 +215,7 @@ impl Coordinator {
                 }
                 Some(LockstepReport::Done) => m.done_tick = m.done_tick.max(r.tick),
                 Some(LockstepReport::Leave) => {
-                    if !m.left && tick > 0 {
+                    if !m.left && tick > 0 && !holding {
                         notice(format!(
                             "{name} left at tick {tick}: the clock holds (the run is over unless it joins again)"
                         ));

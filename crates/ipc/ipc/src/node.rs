@@ -221,6 +221,8 @@ fn scan_nodes(
     config: &Config,
     cleanup: bool,
 ) -> Result<(Vec<NodeInfo>, CleanupReport), NodeError> {
+    // Before any iceoryx2 open: an empty segment would make it hang (see the sweep).
+    crate::sweep::settle_unsized_segments(config);
     let mut nodes = Vec::new();
     let mut report = CleanupReport::default();
     iceoryx2::node::Node::<ipc::Service>::list(config, |state| {

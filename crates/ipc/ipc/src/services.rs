@@ -55,6 +55,7 @@ fn retry<R, E: Copy>(
 
 /// Opens or creates the publish-subscribe service `name` for `T` with `T::QOS`.
 pub(crate) fn pubsub<T: Message>(node: &Node, name: &str) -> Result<PubSubFactory<T>, OpenError> {
+    crate::sweep::settle_unsized_segments(&node.config);
     let sname = service_name(name)?;
     let q: Qos = T::QOS;
     let attempt = || {
@@ -147,6 +148,7 @@ pub(crate) fn wake_event(
     max_listeners: usize,
     max_nodes: usize,
 ) -> Result<EventFactory, OpenError> {
+    crate::sweep::settle_unsized_segments(&node.config);
     let sname = service_name(name)?;
     let attempt = || {
         retry(
@@ -246,6 +248,7 @@ pub(crate) fn rpc<Req: Message, Resp: Message>(
     name: &str,
     q: &RpcQos,
 ) -> Result<RpcFactory<Req, Resp>, OpenError> {
+    crate::sweep::settle_unsized_segments(&node.config);
     let sname = service_name(name)?;
     let attempt = || {
         retry(

@@ -10,6 +10,7 @@
 
 use std::os::unix::fs::PermissionsExt as _;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use iceoryx2::config::Config;
 use iceoryx2::prelude::{
@@ -64,6 +65,33 @@ pub(crate) fn sweep_stale(config: &Config, node: Option<&iceoryx2::node::Node<ip
     sweep_shm_in_creation(config);
     repair_hung_services(config, node);
     remove_unborn_nodes(config);
+}
+
+/// Shared-memory segments of the domain that are still empty: their creator was killed between
+/// making the segment and sizing it (iceoryx2 never creates an empty one). iceoryx2 0.10's
+/// opener retries such a segment without a timeout (`posix_shared_memory::open_impl` treats
+/// `MappingSizeIsZero` as "not yet", forever), so a process opening it would hang. Waits until
+/// each one has been empty for the creation timeout (a live creator sizes it within
+/// microseconds) and removes it; returns at once when there are none.
+pub(crate) fn settle_unsized_segments(config: &Config) {
+    let unsized_segments = || -> Vec<PathBuf> {
+        domain_files(Path::new(SHM_DIR), &prefix(config))
+            .into_iter()
+            .filter(|f| std::fs::metadata(f).is_ok_and(|m| m.len() == 0))
+            .collect()
+    };
+    let deadline =
+        std::time::Instant::now() + config.global.creation_timeout + Duration::from_millis(100);
+    loop {
+        let left: Vec<PathBuf> = unsized_segments()
+            .into_iter()
+            .filter(|f| !(stale(config, f) && std::fs::remove_file(f).is_ok()))
+            .collect();
+        if left.is_empty() || std::time::Instant::now() >= deadline {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 /// Shared-memory segments of the domain that never finished their creation.

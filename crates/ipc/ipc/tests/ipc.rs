@@ -551,6 +551,48 @@ fn sigkill_at_any_moment_of_start_up_leaves_a_usable_arm() {
 }
 
 #[test]
+fn an_empty_segment_left_by_a_kill_does_not_hang_the_next_process() {
+    // A process killed between creating a shared-memory segment and sizing it leaves an empty
+    // one; iceoryx2 0.10's opener waits for such a segment to grow, forever. Made here by hand:
+    // the dead publisher's service's dynamic config, emptied and marked in creation.
+    use std::os::unix::fs::PermissionsExt as _;
+    let arm = unique_arm("empty-segment");
+    let mut publisher = Proc::testnode(&arm, &["publish-state", "--rate", "100"]);
+    publisher.ready();
+    publisher.kill9();
+    let emptied: Vec<_> = arm_files(&arm)
+        .into_iter()
+        .filter(|f| f.starts_with("/dev/shm") && f.to_string_lossy().ends_with(".dynamic"))
+        .collect();
+    assert!(!emptied.is_empty(), "{:?}", arm_files(&arm));
+    for f in &emptied {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(f)
+            .unwrap()
+            .set_len(0)
+            .unwrap();
+        std::fs::set_permissions(f, std::fs::Permissions::from_mode(0o200)).unwrap();
+    }
+    let mut next = Proc::testnode(&arm, &["publish-state", "--rate", "200"]);
+    next.ready();
+    let mut sub = Proc::testnode(&arm, &["subscribe-state", "--count", "3"]);
+    sub.ready();
+    for _ in 0..3 {
+        assert_eq!(f(&sub.json()["state"]["theta_rad"]), 0.5);
+    }
+    sub.success();
+    next.signal("TERM");
+    next.json();
+    next.success();
+    eventually("the cleanup to remove everything", || {
+        tool_output(&arm, &["nodes", "--cleanup"]);
+        arm_files(&arm).is_empty().then_some(())
+    });
+    assert_no_files(&arm);
+}
+
+#[test]
 fn a_launcher_sees_a_killed_node_go_stale_and_a_stopped_one_leave() {
     let arm = unique_arm("liveness");
     let mut watch = Proc::testnode(
