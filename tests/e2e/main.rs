@@ -1162,6 +1162,9 @@ impl Drop for Reaped {
 /// printed them (by sequence number), and each driver host's `(count, digest)` line.
 fn lockstep_demo(tag: &str, busy_threads: usize) -> (String, BTreeMap<u64, String>, Vec<String>) {
     let ns = namespace(tag);
+    let mut l = Launcher::start(ARM, &["--namespace", &ns, "--rerun", "off", "--lockstep"]);
+    // The load only while this launch holds its slot: a launch that must run alone
+    // (`Launcher::start_alone`) never has these threads beside it.
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let busy: Vec<_> = (0..busy_threads)
         .map(|_| {
@@ -1174,7 +1177,6 @@ fn lockstep_demo(tag: &str, busy_threads: usize) -> (String, BTreeMap<u64, Strin
             })
         })
         .collect();
-    let mut l = Launcher::start(ARM, &["--namespace", &ns, "--rerun", "off", "--lockstep"]);
     l.wait_for("processes ready");
     // Into a file: a pipe nobody reads fills after ~90 states and stops the echo.
     let path = std::env::temp_dir().join(format!("{ns}.echo.jsonl"));
@@ -1192,11 +1194,11 @@ fn lockstep_demo(tag: &str, busy_threads: usize) -> (String, BTreeMap<u64, Strin
     echo.wait().expect("pbt echo");
     let echoed = std::fs::read_to_string(&path).unwrap();
     std::fs::remove_file(&path).unwrap();
-    let (code, out) = l.finish();
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     for b in busy {
         b.join().unwrap();
     }
+    let (code, out) = l.finish();
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("task: 7/7 steps"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
