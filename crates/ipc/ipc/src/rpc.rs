@@ -150,6 +150,18 @@ impl<Req: Message, Resp: Message> Client<Req, Resp> {
     }
 }
 
+/// The next reply to `pending` of service `name`, if one arrived.
+fn receive<Req: Message, Resp: Message>(
+    pending: &PendingResponse<ipc::Service, Req, (), Resp, ()>,
+    name: &str,
+) -> Result<Option<Reply<Resp>>, ReceiveError> {
+    let r = pending.receive().map_err(|e| ReceiveError::Receive {
+        service: name.to_string(),
+        cause: Box::new(e),
+    })?;
+    Ok(r.map(|response| Reply { response }))
+}
+
 /// A sent request whose replies are looked for without the client ([`Client::request_detached`]).
 pub struct Detached<Req: Message, Resp: Message> {
     name: String,
@@ -167,11 +179,7 @@ impl<Req: Message, Resp: Message> fmt::Debug for Detached<Req, Resp> {
 impl<Req: Message, Resp: Message> Detached<Req, Resp> {
     /// The next reply if one arrived.
     pub fn try_receive(&self) -> Result<Option<Reply<Resp>>, ReceiveError> {
-        let r = self.pending.receive().map_err(|e| ReceiveError::Receive {
-            service: self.name.clone(),
-            cause: Box::new(e),
-        })?;
-        Ok(r.map(|response| Reply { response }))
+        receive(&self.pending, &self.name)
     }
 
     /// False once every server that got the request dropped it without (further) replies.
@@ -208,11 +216,7 @@ pub struct PendingReply<'c, Req: Message, Resp: Message> {
 impl<Req: Message, Resp: Message> PendingReply<'_, Req, Resp> {
     /// The next reply if one arrived.
     pub fn try_receive(&self) -> Result<Option<Reply<Resp>>, ReceiveError> {
-        let r = self.pending.receive().map_err(|e| ReceiveError::Receive {
-            service: self.client.name.clone(),
-            cause: Box::new(e),
-        })?;
-        Ok(r.map(|response| Reply { response }))
+        receive(&self.pending, &self.client.name)
     }
 
     /// Waits up to `timeout` for the next reply (sleeping on the wake-up event).

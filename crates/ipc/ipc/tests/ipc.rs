@@ -530,9 +530,14 @@ fn sigkill_at_any_moment_of_start_up_leaves_a_usable_arm() {
         std::thread::sleep(std::time::Duration::from_micros(i * 700));
         p.kill9();
     }
-    let mut publisher = Proc::testnode(&arm, &["publish-state", "--rate", "200"]);
+    assert_the_arm_works_and_cleans_up(&arm);
+}
+
+/// A new publisher and subscriber work in `arm`, and a cleanup then leaves nothing behind.
+fn assert_the_arm_works_and_cleans_up(arm: &str) {
+    let mut publisher = Proc::testnode(arm, &["publish-state", "--rate", "200"]);
     publisher.ready();
-    let mut sub = Proc::testnode(&arm, &["subscribe-state", "--count", "3"]);
+    let mut sub = Proc::testnode(arm, &["subscribe-state", "--count", "3"]);
     sub.ready();
     for _ in 0..3 {
         assert_eq!(f(&sub.json()["state"]["theta_rad"]), 0.5);
@@ -544,10 +549,10 @@ fn sigkill_at_any_moment_of_start_up_leaves_a_usable_arm() {
     // Half-made files younger than iceoryx2's creation timeout might still be finished by
     // their creator, so the cleanup leaves them for a later round.
     eventually("the cleanup to remove everything", || {
-        tool_output(&arm, &["nodes", "--cleanup"]);
-        arm_files(&arm).is_empty().then_some(())
+        tool_output(arm, &["nodes", "--cleanup"]);
+        arm_files(arm).is_empty().then_some(())
     });
-    assert_no_files(&arm);
+    assert_no_files(arm);
 }
 
 #[test]
@@ -574,22 +579,8 @@ fn an_empty_segment_left_by_a_kill_does_not_hang_the_next_process() {
             .unwrap();
         std::fs::set_permissions(f, std::fs::Permissions::from_mode(0o200)).unwrap();
     }
-    let mut next = Proc::testnode(&arm, &["publish-state", "--rate", "200"]);
-    next.ready();
-    let mut sub = Proc::testnode(&arm, &["subscribe-state", "--count", "3"]);
-    sub.ready();
-    for _ in 0..3 {
-        assert_eq!(f(&sub.json()["state"]["theta_rad"]), 0.5);
-    }
-    sub.success();
-    next.signal("TERM");
-    next.json();
-    next.success();
-    eventually("the cleanup to remove everything", || {
-        tool_output(&arm, &["nodes", "--cleanup"]);
-        arm_files(&arm).is_empty().then_some(())
-    });
-    assert_no_files(&arm);
+    // Without the wait for empty segments, this publisher never started.
+    assert_the_arm_works_and_cleans_up(&arm);
 }
 
 #[test]
