@@ -1162,9 +1162,13 @@ impl Drop for Reaped {
 /// printed them (by sequence number), and each driver host's `(count, digest)` line.
 fn lockstep_demo(tag: &str, busy_threads: usize) -> (String, BTreeMap<u64, String>, Vec<String>) {
     let ns = namespace(tag);
-    let mut l = Launcher::start(ARM, &["--namespace", &ns, "--rerun", "off", "--lockstep"]);
-    // The load only while this launch holds its slot: a launch that must run alone
-    // (`Launcher::start_alone`) never has these threads beside it.
+    let args = ["--namespace", &ns, "--rerun", "off", "--lockstep"];
+    // The loaded run runs alone: its busy threads load no other test's launch.
+    let mut l = if busy_threads > 0 {
+        Launcher::start_alone(ARM, &args)
+    } else {
+        Launcher::start(ARM, &args)
+    };
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let busy: Vec<_> = (0..busy_threads)
         .map(|_| {

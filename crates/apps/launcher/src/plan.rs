@@ -271,6 +271,15 @@ pub(crate) fn lockstep(
     }
     let mut names = Vec::new();
     for p in specs.iter_mut() {
+        // Nothing in a lockstep run can be late (the world waits), and a run going flat out
+        // under SCHED_FIFO would starve everything else on the machine: no real-time priority.
+        if let Some(k) = p.args.iter().position(|a| a == "--rt-priority") {
+            if p.name == "world" {
+                p.args.drain(k..(k + 2).min(p.args.len()));
+            } else if let Some(v) = p.args.get_mut(k + 1) {
+                *v = "0".into();
+            }
+        }
         let node = match p.name.as_str() {
             "logger" | "world" => continue,
             "host" => "host-driver".to_string(),
@@ -339,6 +348,18 @@ mod tests {
         for p in &specs[1..] {
             assert!(p.args.contains(&"--lockstep".to_string()), "{}", p.name);
         }
+        // No SCHED_FIFO: the world drops its priority, the drivers ask for none.
+        let mut specs: Vec<ProcessSpec> = ["world", "driver-1"].map(spec_named).into();
+        specs[0].args.extend(["--rt-priority".into(), "45".into()]);
+        specs[1].args.extend(["--rt-priority".into(), "50".into()]);
+        lockstep(&spec, &cfg, &mut specs, false).unwrap();
+        assert!(!specs[0].args.contains(&"--rt-priority".to_string()));
+        let at = specs[1]
+            .args
+            .iter()
+            .position(|a| a == "--rt-priority")
+            .unwrap();
+        assert_eq!(specs[1].args[at + 1], "0");
         // Without a task the launcher's runner takes no turns.
         let mut specs: Vec<ProcessSpec> = ["world", "driver-1", "driver-2"].map(spec_named).into();
         lockstep(&spec, &cfg, &mut specs, true).unwrap();
