@@ -22,11 +22,6 @@ pub fn set_lockstep_ns(ns: u64) {
     LOCKSTEP_NS.store(ns, Ordering::Relaxed);
 }
 
-/// True while [`monotonic_ns`] reads lockstep time.
-pub fn in_lockstep() -> bool {
-    LOCKSTEP_NS.load(Ordering::Relaxed) != 0
-}
-
 /// `CLOCK_MONOTONIC` now `[ns]`, whatever the run: what sleeps and wall-time budgets use.
 /// Returns 0 in the impossible case that the clock is unavailable.
 #[allow(unsafe_code)]
@@ -45,23 +40,18 @@ pub fn wall_monotonic_ns() -> u64 {
 
 #[cfg(test)]
 mod tests {
+    // One test: the lockstep time is process-wide, and tests run on parallel threads.
     #[test]
-    fn it_never_goes_back_and_counts_sleep() {
+    fn it_never_goes_back_counts_sleep_and_reads_lockstep_time_until_cleared() {
         let a = super::monotonic_ns();
         std::thread::sleep(std::time::Duration::from_millis(2));
         let b = super::monotonic_ns();
         assert!(b >= a + 2_000_000, "{a} {b}");
-    }
-
-    #[test]
-    fn lockstep_time_replaces_the_clock_until_cleared() {
         super::set_lockstep_ns(5_000_000);
         assert_eq!(super::monotonic_ns(), 5_000_000);
-        assert!(super::in_lockstep());
-        assert!(super::wall_monotonic_ns() != 5_000_000);
+        assert!(super::wall_monotonic_ns() >= b);
         super::set_lockstep_ns(0);
-        assert!(!super::in_lockstep());
-        let (a, b) = (super::wall_monotonic_ns(), super::monotonic_ns());
-        assert!(b >= a && b - a < 1_000_000_000, "{a} {b}");
+        let (c, d) = (super::wall_monotonic_ns(), super::monotonic_ns());
+        assert!(d >= c && c >= b, "{b} {c} {d}");
     }
 }

@@ -82,11 +82,6 @@ impl Participant {
         Ok(p)
     }
 
-    /// The stage.
-    pub fn stage(&self) -> u8 {
-        self.stage
-    }
-
     fn report(&self, report: LockstepReport, tick: u64) -> Result<(), LockstepError> {
         self.reports.publish(&LockstepDone {
             tick,
@@ -151,9 +146,6 @@ struct Member {
 pub enum Stages {
     /// Every stage of the tick had its turn.
     Done,
-    /// A participant has left: the clock holds (no turn was given), so that every run ends at
-    /// the tick its task ended, whenever the processes are stopped.
-    Held,
     /// SIGINT/SIGTERM while waiting.
     Shutdown,
 }
@@ -237,7 +229,9 @@ impl Coordinator {
             .collect()
     }
 
-    /// True while a participant that joined has left (see [`Stages::Held`]).
+    /// True while a participant that joined has left: the caller then holds the clock (steps
+    /// no more, gives no turn) until it is back, so that every run ends at the tick its task
+    /// ended, whenever the processes are stopped.
     pub fn holding(&self) -> bool {
         self.members.values().any(|m| m.left)
     }
@@ -259,9 +253,6 @@ impl Coordinator {
         notice: &mut dyn FnMut(String),
     ) -> Result<Stages, Box<dyn std::error::Error + Send + Sync>> {
         self.tick = tick;
-        if self.members.values().any(|m| m.left) {
-            return Ok(Stages::Held);
-        }
         for stage in 1..=LAST_STAGE {
             let in_stage = |m: &Member| m.stage == Some(stage) && m.joined && !m.left;
             if !self.members.values().any(in_stage) {

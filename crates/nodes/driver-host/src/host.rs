@@ -8,7 +8,6 @@ use pbt_ipc::{
     Server, Subscriber,
 };
 use pbt_model::{ArmSpec, Mode};
-use pbt_msgs::Message as _;
 use pbt_msgs::REQUEST_RELEASE;
 use pbt_msgs::{
     DriverReply, DriverRequest, Event, EventKind, FixedStr, ModuleCommand, ModuleState, Namespace,
@@ -141,7 +140,8 @@ struct Probation {
 /// The mutable state of the loop, apart from the IPC ports.
 struct State {
     module: usize,
-    /// FNV-1a over the JSON of every state published, and their count (lockstep runs).
+    /// FNV-1a over every state published (each field's bits), and their count (lockstep
+    /// runs).
     digest: Option<(u64, u64)>,
     ctl: Controller,
     current: DriverInstance,
@@ -574,7 +574,7 @@ impl State {
         if let Ok(r) = ports.state.publish_stamped(&s, s.header.stamp_ns) {
             if let Some((hash, n)) = &mut self.digest {
                 s.header.sequence = r.sequence;
-                *hash = fnv1a(*hash, s.to_json().to_string().as_bytes());
+                *hash = fold_state(*hash, &s);
                 *n += 1;
             }
         }
@@ -785,6 +785,27 @@ fn handover_at(p: &ModuleParams, phi: f64, theta: f64, mode: Mode) -> HandOver {
 }
 
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// `hash` continued over every field of a published state, floats by their bits (so that
+/// −0.0 and 0.0 differ), without allocating: the driver's loop calls it every cycle.
+fn fold_state(hash: u64, s: &ModuleState) -> u64 {
+    let mut h = fnv1a(hash, &s.header.sequence.to_le_bytes());
+    h = fnv1a(h, &s.header.stamp_ns.to_le_bytes());
+    h = fnv1a(h, &s.module.to_le_bytes());
+    h = fnv1a(h, &[s.n_motors, s.mode, s.clutch]);
+    for v in [s.phi_rad, s.theta_rad, s.phi_rate_rad_s, s.theta_rate_rad_s] {
+        h = fnv1a(h, &v.to_bits().to_le_bytes());
+    }
+    for m in &s.motors {
+        h = fnv1a(h, &m.position_rad.to_bits().to_le_bytes());
+        h = fnv1a(h, &m.velocity_rad_s.to_bits().to_le_bytes());
+        h = fnv1a(h, &m.current_a.to_bits().to_le_bytes());
+        h = fnv1a(h, &m.temperature_c.to_bits().to_le_bytes());
+        h = fnv1a(h, &m.fault_flags.to_le_bytes());
+    }
+    h = fnv1a(h, &s.fault_flags.to_le_bytes());
+    fnv1a(h, &s.fault_text.bytes)
+}
 
 /// 64-bit FNV-1a of `bytes`, continuing from `hash`.
 fn fnv1a(mut hash: u64, bytes: &[u8]) -> u64 {
@@ -1014,5 +1035,33 @@ fn reply(st: &State, ok: bool, text: &str, sw: u64, pr: u64, cycle: u64) -> Driv
         commands: st.commands,
         commands_missed: st.missed,
         ..DriverReply::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_state_digest_sees_every_field_down_to_the_sign_of_zero() {
+        let base = ModuleState::default();
+        let d = fold_state(FNV_OFFSET, &base);
+        assert_eq!(d, fold_state(FNV_OFFSET, &base));
+        let mut changes: Vec<ModuleState> = Vec::new();
+        let mut s = base;
+        s.theta_rad = -0.0;
+        changes.push(s);
+        let mut s = base;
+        s.header.stamp_ns = 1;
+        changes.push(s);
+        let mut s = base;
+        s.motors[5].temperature_c = 25.000_002;
+        changes.push(s);
+        let mut s = base;
+        s.fault_text = FixedStr::new("x");
+        changes.push(s);
+        for c in &changes {
+            assert_ne!(fold_state(FNV_OFFSET, c), d, "{c:?}");
+        }
     }
 }

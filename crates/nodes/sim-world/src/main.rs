@@ -456,7 +456,7 @@ fn run_lockstep(
             .run_stages(node, tick, now, &mut idle, &mut notice)
             .map_err(|e| anyhow::anyhow!(e))?
         {
-            Stages::Done | Stages::Held => {}
+            Stages::Done => {}
             Stages::Shutdown => break,
         }
         stats.record(now, 0, started.elapsed().as_nanos() as u64);
