@@ -1162,13 +1162,10 @@ impl Drop for Reaped {
 /// printed them (by sequence number), and each driver host's `(count, digest)` line.
 fn lockstep_demo(tag: &str, busy_threads: usize) -> (String, BTreeMap<u64, String>, Vec<String>) {
     let ns = namespace(tag);
-    let args = ["--namespace", &ns, "--rerun", "off", "--lockstep"];
-    // The loaded run runs alone: its busy threads load no other test's launch.
-    let mut l = if busy_threads > 0 {
-        Launcher::start_alone(ARM, &args)
-    } else {
-        Launcher::start(ARM, &args)
-    };
+    // Alone: a lockstep run goes flat out (a core's worth of processes), and the loaded one
+    // adds busy threads; beside them other tests' free-running launches missed their
+    // deadlines (a world silent for 100 ms).
+    let mut l = Launcher::start_alone(ARM, &["--namespace", &ns, "--rerun", "off", "--lockstep"]);
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let busy: Vec<_> = (0..busy_threads)
         .map(|_| {
