@@ -19,6 +19,7 @@
 //!   pbt::ModuleState.v2, the service carries pbt::ModuleState.v1").
 //! - [`introspect`]: `topics`, `echo`, `hz`, `nodes` as functions taking a writer.
 //! - [`lockstep`]: runs in which the world process is every node's clock (`--lockstep`).
+//! - [`say!`]: `eprintln!` in one write, so the lines of a launch's processes never interleave.
 //!
 //! ```no_run
 //! use pbt_ipc::{Flow, CycleOptions, Node};
@@ -52,6 +53,7 @@ pub mod realtime;
 mod rpc;
 mod services;
 mod signals;
+pub mod stderr;
 mod sweep;
 
 pub use args::{ArmArgs, ArmArgsError, NamespaceArgError, NamespaceArgs};

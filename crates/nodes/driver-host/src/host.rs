@@ -192,7 +192,7 @@ fn file_id(p: &Path) -> Option<(u64, u64, i64, i64)> {
 impl State {
     fn say(&self, text: &str) {
         if self.verbose {
-            eprintln!("pbt-driver-host[module {}]: {text}", self.module);
+            pbt_ipc::say!("pbt-driver-host[module {}]: {text}", self.module);
         }
     }
 
@@ -874,7 +874,7 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
     };
     if let Some((h, from)) = resume {
         if current.takeover(&h).is_ok() && opts.verbose {
-            eprintln!("pbt-driver-host[module {k}]: resuming from {from}");
+            pbt_ipc::say!("pbt-driver-host[module {k}]: resuming from {from}");
         }
     }
     current

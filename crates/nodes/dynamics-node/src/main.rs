@@ -24,7 +24,7 @@ fn main() -> std::process::ExitCode {
     match run(Args::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pbt-dynamics-node: {e:#}");
+            pbt_ipc::say!("pbt-dynamics-node: {e:#}");
             std::process::ExitCode::from(2)
         }
     }

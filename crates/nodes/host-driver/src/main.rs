@@ -106,7 +106,7 @@ fn main() -> std::process::ExitCode {
     match run(Args::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pbt-host-driver: {e:#}");
+            pbt_ipc::say!("pbt-host-driver: {e:#}");
             std::process::ExitCode::from(2)
         }
     }
@@ -157,9 +157,10 @@ fn run(args: Args) -> Result<()> {
     let mut hold: Option<Vec<f64>> = None;
     let mut last_step = (0u64, 0u64);
     let zero = vec![0.0; n];
-    eprintln!(
+    pbt_ipc::say!(
         "pbt-host-driver: {n} joints on the {} backend at {} Hz",
-        args.backend, args.rate_hz
+        args.backend,
+        args.rate_hz
     );
     node.run_cycle(&CycleOptions::new(period), |_cycle| -> Result<Flow> {
         let now = pbt_msgs::monotonic_ns();

@@ -31,7 +31,7 @@ fn main() -> std::process::ExitCode {
     match run(Args::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pbt-kinematics-node: {e:#}");
+            pbt_ipc::say!("pbt-kinematics-node: {e:#}");
             std::process::ExitCode::from(2)
         }
     }

@@ -81,7 +81,7 @@ fn main() -> ExitCode {
     match main_inner() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pbt-logger: error: {e:#}");
+            pbt_ipc::say!("pbt-logger: error: {e:#}");
             ExitCode::from(2)
         }
     }

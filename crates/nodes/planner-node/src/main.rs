@@ -90,7 +90,7 @@ fn main() -> std::process::ExitCode {
     match run(Args::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pbt-planner-node: {e:#}");
+            pbt_ipc::say!("pbt-planner-node: {e:#}");
             std::process::ExitCode::from(2)
         }
     }
@@ -142,7 +142,7 @@ fn run(args: Args) -> Result<()> {
             let options = pbt_collision::ModelOptions::for_scene(&scene);
             let model = pbt_collision::CollisionModel::new(&spec, &scene, options)
                 .with_context(|| format!("scene `{}`", scene.name))?;
-            eprintln!(
+            pbt_ipc::say!(
                 "pbt-planner-node: planning among the {} obstacle(s) of scene `{}`",
                 model.obstacles().len(),
                 scene.name

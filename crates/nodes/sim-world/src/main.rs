@@ -53,7 +53,7 @@ fn main() -> std::process::ExitCode {
     match run(Args::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pbt-sim-world: {e:#}");
+            pbt_ipc::say!("pbt-sim-world: {e:#}");
             std::process::ExitCode::from(2)
         }
     }
@@ -163,7 +163,7 @@ fn run(args: Args) -> Result<()> {
     let gripper_out = node.publisher(&ns.gripper_state())?;
     let mut last_object: Option<usize> = None;
     let events = node.publisher(&ns.events())?;
-    eprintln!(
+    pbt_ipc::say!(
         "pbt-sim-world: {n} module(s){} at {} Hz, contacts against `{}` ({} obstacle(s), {} movable; response {:?}){}",
         if spec.host.is_some() {
             " on a host arm"
@@ -183,11 +183,11 @@ fn run(args: Args) -> Result<()> {
     );
     if args.rt_priority > 0 {
         match pbt_ipc::realtime::try_fifo(args.rt_priority) {
-            Ok(()) => eprintln!(
+            Ok(()) => pbt_ipc::say!(
                 "pbt-sim-world: stepping under SCHED_FIFO priority {}",
                 args.rt_priority
             ),
-            Err(e) => eprintln!("pbt-sim-world: SCHED_FIFO refused ({e}); stepping without"),
+            Err(e) => pbt_ipc::say!("pbt-sim-world: SCHED_FIFO refused ({e}); stepping without"),
         }
     }
     let period = Duration::from_secs_f64(1.0 / args.rate);
@@ -224,11 +224,11 @@ fn run(args: Args) -> Result<()> {
             }
         })?;
         if let Some(why) = refused.take() {
-            eprintln!("pbt-sim-world: refused a command: {why}");
+            pbt_ipc::say!("pbt-sim-world: refused a command: {why}");
         }
         if let Some(g) = gripper_in.latest_value()? {
             if let Err(e) = world.command_gripper(g.width_m) {
-                eprintln!("pbt-sim-world: refused a gripper command: {e}");
+                pbt_ipc::say!("pbt-sim-world: refused a gripper command: {e}");
             }
         }
         if slots > 0 {
@@ -346,7 +346,7 @@ fn run(args: Args) -> Result<()> {
         if touching && !was_touching {
             let c = contacts[0];
             let text = format!("contact: {}, {:.1} mm", describe(&c), c.depth * 1e3);
-            eprintln!(
+            pbt_ipc::say!(
                 "pbt-sim-world: {text}{}",
                 if stopped { "; the arm stops" } else { "" }
             );
@@ -401,7 +401,7 @@ fn run_lockstep(
         }
         Ok(())
     };
-    let mut notice = |text: String| eprintln!("pbt-sim-world: lockstep: {text}");
+    let mut notice = |text: String| pbt_ipc::say!("pbt-sim-world: lockstep: {text}");
     pbt_model::clock::set_lockstep_ns(EPOCH_NS);
     let waiting_since = Instant::now();
     let mut told = Instant::now();
@@ -427,7 +427,7 @@ fn run_lockstep(
         beat(&mut hb, &stats)?;
         coordinator.wait(Duration::from_millis(1))?;
     }
-    eprintln!(
+    pbt_ipc::say!(
         "pbt-sim-world: lockstep: {} participant(s) joined in {} ms; stepping",
         participants.len(),
         waiting_since.elapsed().as_millis()
@@ -463,6 +463,6 @@ fn run_lockstep(
         beat(&mut hb, &stats)?;
     }
     let _ = hb.send(pbt_msgs::NodeRunState::Stopping, &stats);
-    eprintln!("pbt-sim-world: lockstep: stopped after {tick} ticks");
+    pbt_ipc::say!("pbt-sim-world: lockstep: stopped after {tick} ticks");
     Ok(())
 }

@@ -159,7 +159,7 @@ fn main() -> ExitCode {
     match run(args) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("pbt-ipc-testnode: {e:#}");
+            pbt_ipc::say!("pbt-ipc-testnode: {e:#}");
             // 3 = the open error was a message-version mismatch (tests look for it).
             let version = e
                 .downcast_ref::<OpenError>()
@@ -291,7 +291,7 @@ fn run(args: Args) -> anyhow::Result<ExitCode> {
                     continue;
                 }
                 if Instant::now() >= deadline {
-                    eprintln!("timeout after {got} samples");
+                    pbt_ipc::say!("timeout after {got} samples");
                     return Ok(ExitCode::from(1));
                 }
                 let slice = Duration::from_millis(100);

@@ -96,7 +96,7 @@ fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pbt-driver-host: error: {e:#}");
+            pbt_ipc::say!("pbt-driver-host: error: {e:#}");
             ExitCode::from(2)
         }
     }

@@ -42,7 +42,7 @@ fn main() -> anyhow::Result<()> {
     let builder = RecordingStreamBuilder::new("pbt").recording_name("pbt workspace");
     let (rec, opened) = sink::open(builder, &sinks)?;
     for line in &opened.lines {
-        eprintln!("pbt-logger-points: {line}");
+        pbt_ipc::say!("pbt-logger-points: {line}");
     }
     rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
     let empty = serde_json::Map::new();

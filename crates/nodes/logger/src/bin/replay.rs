@@ -71,7 +71,7 @@ fn main() -> ExitCode {
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pbt-logger-replay: error: {e:#}");
+            pbt_ipc::say!("pbt-logger-replay: error: {e:#}");
             ExitCode::from(2)
         }
     }
