@@ -93,7 +93,7 @@ pub fn motor_fault_bits(flags: ErrorFlags) -> u32 {
 /// The SDK's fault bits for a module fault.
 pub fn module_fault_bits(reason: &FaultReason) -> u32 {
     match reason {
-        FaultReason::NoReply { .. } => fault::COMM_TIMEOUT,
+        FaultReason::NoReply { .. } | FaultReason::Silent { .. } => fault::COMM_TIMEOUT,
         FaultReason::MotorError { flags, .. } => motor_fault_bits(*flags),
         FaultReason::OverTemperature { .. } => fault::OVER_TEMPERATURE,
         FaultReason::TorqueLimit { .. } => fault::OVER_CURRENT,

@@ -204,6 +204,73 @@ fn activate_arms_the_watchdog_holds_and_releases_the_brakes() {
 }
 
 #[test]
+fn a_driver_silent_longer_than_the_watchdog_faults_instead_of_commanding_braked_motors() {
+    let (bus, mut d) = active(LARGE);
+    let hold = ModuleCommand::keep(d.config());
+    run(&bus, &mut d, &hold, 10).unwrap();
+    // 90 ms without a cycle: the motors' 100 ms watchdog has not fired.
+    bus.advance(Duration::from_millis(90));
+    run(&bus, &mut d, &hold, 10).unwrap();
+    bus.motor(4, |m| assert!(!m.watchdog_tripped() && m.brake_released()));
+    // 150 ms: they have turned off and braked; going on as if they followed would leave the
+    // joint where it was with no word (the bend never happens).
+    bus.advance(Duration::from_millis(150));
+    bus.motor(4, |m| assert!(m.watchdog_tripped() && !m.brake_released()));
+    let e = d.write(&hold).unwrap_err();
+    let DriverError::Fault(f) = &e else {
+        panic!("{e}")
+    };
+    assert!(
+        matches!(f.reason, FaultReason::Silent { gap, watchdog }
+            if watchdog == Duration::from_millis(100) && gap >= Duration::from_millis(150)),
+        "{f:?}"
+    );
+    assert!(
+        e.to_string().contains(
+            "the driver sent nothing for 154.0 ms, longer than the motors' comm-loss watchdog (100 ms)"
+        ),
+        "{e}"
+    );
+    assert_eq!(d.phase(), Phase::Fault);
+    // Recovery re-arms the watchdog and releases the brakes again.
+    d.recover().unwrap();
+    d.activate().unwrap();
+    bus.motor(4, |m| assert!(!m.watchdog_tripped() && m.brake_released()));
+    run(&bus, &mut d, &hold, 10).unwrap();
+}
+
+#[test]
+fn a_motor_that_locks_its_brake_by_itself_faults_the_module() {
+    let (bus, mut d) = active(LARGE);
+    let hold = ModuleCommand::keep(d.config());
+    run(&bus, &mut d, &hold, 5).unwrap();
+    // Motor 5's brake locks (its supply dropped) while the driver goes on.
+    let now = bus.now();
+    bus.motor(5, |m| m.handle(now, &Request::BrakeLock));
+    let mut n = 0;
+    let e = loop {
+        n += 1;
+        match run(&bus, &mut d, &hold, 1) {
+            Ok(()) => assert!(n <= 11, "no fault after {n} cycles"),
+            Err(e) => break e,
+        }
+    };
+    let DriverError::Fault(f) = &e else {
+        panic!("{e}")
+    };
+    assert!(
+        matches!(f.reason, FaultReason::BrakeLocked { motor } if motor.id.get() == 5),
+        "{f:?}"
+    );
+    assert!(
+        e.to_string().contains(
+            "motor 5 (bending 2/2) reports its brake locked although the driver released it"
+        ),
+        "{e}"
+    );
+}
+
+#[test]
 fn a_cycle_sends_every_request_before_any_reply_and_pairs_back_to_back() {
     let (bus, mut d) = active(LARGE);
     bus.clear_sent_frames();

@@ -877,9 +877,6 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
             pbt_ipc::say!("pbt-driver-host[module {k}]: resuming from {from}");
         }
     }
-    current
-        .activate()
-        .map_err(|source| HostError::Activate { module: k, source })?;
     let period_ns = wake_ns(opts.rate_hz);
     let mut cycle_opts = CycleOptions::new(Duration::from_nanos(period_ns));
     cycle_opts.max_cycles = opts.max_cycles;
@@ -961,6 +958,12 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         plugins: opts.swap_plugins.clone(),
         i: 0,
     };
+    // Activation arms the motors' comm-loss watchdogs: the first cycle must follow at once,
+    // so every port is open and the thread's priority set before (opening six services took
+    // over 100 ms on a loaded machine, and a CAN module's motors braked before its first cycle).
+    st.current
+        .activate()
+        .map_err(|source| HostError::Activate { module: k, source })?;
     let summary = node.run_cycle(&cycle_opts, |cy| -> Result<Flow, HostError> {
         let (now, t) = st.cycle_time(cy.index, cy.lateness_ns, period_ns, opts.record_lateness);
         // 1. Cycle boundary: a prepared plugin takes over.

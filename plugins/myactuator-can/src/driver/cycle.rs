@@ -84,6 +84,15 @@ impl<T: Transport> ModuleDriver<T> {
             });
         }
         let faulted = self.phase == Phase::Fault;
+        let now = self.bus.now();
+        let watchdog = Duration::from_millis(u64::from(self.cfg.comm_watchdog_ms));
+        if let (false, Some(t)) = (faulted, self.last_sent) {
+            let gap = now.saturating_sub(t);
+            if gap >= watchdog {
+                self.raise(FaultReason::Silent { gap, watchdog });
+                return Err(self.fault_error());
+            }
+        }
         // Throttle whole cycles, never single motors: the two motors of a drive stay in the
         // same cycle, and the motors with high IDs (which lose arbitration) are not starved.
         let mut in_flight: Vec<u64> = self
@@ -134,6 +143,9 @@ impl<T: Transport> ModuleDriver<T> {
                 result = Err(DriverError::Transport(e));
                 break;
             }
+        }
+        if result.is_ok() {
+            self.last_sent = Some(now);
         }
         if result.is_ok() && !faulted {
             result = self.write_clutch(cmd.clutch);
@@ -259,6 +271,14 @@ impl<T: Transport> ModuleDriver<T> {
         self.apply(idx, &r, p.cycle);
         if !p.critical {
             return;
+        }
+        if self.phase == Phase::Active
+            && self.motors[idx].cfg.has_brake
+            && self.state.motors[idx].brake_released == Some(false)
+        {
+            self.raise(FaultReason::BrakeLocked {
+                motor: self.label(idx),
+            });
         }
         if let Some(reason) = self.check_motor(idx) {
             self.raise(reason);

@@ -96,6 +96,8 @@ pub struct ModuleDriver<T: Transport> {
     pending: Vec<Pending>,
     phase: Phase,
     clutch_target: Option<bool>,
+    /// Bus time of the last cycle that sent frames (the motors' watchdog counts from it).
+    last_sent: Option<Duration>,
 }
 
 impl<T: Transport> fmt::Debug for ModuleDriver<T> {
@@ -184,6 +186,7 @@ impl<T: Transport> ModuleDriver<T> {
             pending: Vec::new(),
             phase: Phase::Inactive,
             clutch_target: None,
+            last_sent: None,
         };
         let all: Vec<usize> = (0..d.motors.len()).collect();
         let mut reqs = Vec::new();
@@ -303,6 +306,7 @@ impl<T: Transport> ModuleDriver<T> {
             self.state.motors[i].brake_released = Some(true);
         }
         self.phase = Phase::Active;
+        self.last_sent = Some(self.bus.now());
         Ok(())
     }
 

@@ -102,6 +102,20 @@ pub enum FaultReason {
         /// What failed.
         message: String,
     },
+    /// The driver sent no cycle for longer than the motors' comm-loss watchdog (0xB3): they
+    /// have turned their outputs off and locked their brakes.
+    Silent {
+        /// Time between the last two cycles that sent frames.
+        gap: Duration,
+        /// The watchdog armed at activation.
+        watchdog: Duration,
+    },
+    /// A motor whose brake the driver released reports it locked (status 1): it stopped by
+    /// itself (its watchdog tripped, or it lost power).
+    BrakeLocked {
+        /// The motor.
+        motor: MotorLabel,
+    },
 }
 
 impl fmt::Display for FaultReason {
@@ -150,6 +164,16 @@ impl fmt::Display for FaultReason {
             ),
             FaultReason::ClutchGpio { message } => write!(f, "clutch GPIO: {message}"),
             FaultReason::Transport { message } => write!(f, "bus: {message}"),
+            FaultReason::Silent { gap, watchdog } => write!(
+                f,
+                "the driver sent nothing for {:.1} ms, longer than the motors' comm-loss watchdog ({} ms): they have turned off and locked their brakes",
+                gap.as_secs_f64() * 1000.0,
+                watchdog.as_millis()
+            ),
+            FaultReason::BrakeLocked { motor } => write!(
+                f,
+                "{motor} reports its brake locked although the driver released it: it stopped by itself (comm-loss watchdog or power)"
+            ),
         }
     }
 }
