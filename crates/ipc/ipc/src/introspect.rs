@@ -9,11 +9,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::{ipc, MessagingPattern, PortFactory as _};
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
 use iceoryx2::service::Service as _;
-use pbt_msgs::{
-    ArmKinematics, DynamicsOutput, Event, GripperCommand, GripperState, Heartbeat, HostCommand,
-    HostState, LockstepDone, LockstepTurn, Message, ModuleCommand, ModuleState, Namespace,
-    PlannerReply, PlannerRequest, Topic, TrajectorySegment, WorldState,
-};
+use pbt_msgs::{Message, Namespace, PlannerReply, PlannerRequest, Topic};
 use serde_json::{json, Value};
 
 use crate::error::IntrospectError;
@@ -21,38 +17,7 @@ use crate::node::{domain_config, scan, Node, NodeInfo, NodeLife, NodeOptions};
 use crate::pubsub::SeqStatus;
 use crate::services::{service_name, type_name_of};
 
-/// Calls `visit::<T>()` for the message type named `type_name`.
-trait Visitor {
-    type Output;
-    fn visit<T: Message>(self) -> Self::Output;
-}
-
-fn dispatch<V: Visitor>(type_name: &str, v: V) -> Option<V::Output> {
-    macro_rules! known {
-        ($($t:ty),*) => {
-            $( if type_name == <$t as Message>::TYPE_NAME { return Some(v.visit::<$t>()); } )*
-        };
-    }
-    known!(
-        ModuleState,
-        ModuleCommand,
-        ArmKinematics,
-        DynamicsOutput,
-        TrajectorySegment,
-        Heartbeat,
-        Event,
-        PlannerRequest,
-        PlannerReply,
-        WorldState,
-        HostState,
-        HostCommand,
-        GripperCommand,
-        GripperState,
-        LockstepTurn,
-        LockstepDone
-    );
-    None
-}
+use pbt_msgs::{visit_type as dispatch, TypeVisitor as Visitor};
 
 fn introspection_node(ns: &Namespace, what: &str) -> Result<Node, IntrospectError> {
     // Introspection must not remove anything: `nodes --cleanup` does that explicitly.

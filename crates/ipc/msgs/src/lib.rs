@@ -65,7 +65,10 @@ pub use lockstep::{
     LockstepDone, LockstepReport, LockstepTurn, LAST_STAGE, STAGE_DRIVERS, STAGE_DYNAMICS,
     STAGE_KINEMATICS, STAGE_PLANNER, STAGE_TASKS, STAGE_WORLD,
 };
-pub use message::{monotonic_ns, split_type_name, Header, Message, TypeLayout};
+pub use message::{
+    from_plain_bytes, monotonic_ns, plain_bytes, split_type_name, FieldLayout, Header, Message,
+    TypeLayout,
+};
 pub use module::{
     fault, mode_code, mode_from_code, Clutch, Control, ModuleCommand, ModuleState, MotorState,
     MODE_BENDING, MODE_PRISMATIC, MODE_REQUEST_BENDING, MODE_REQUEST_KEEP, MODE_REQUEST_PRISMATIC,
@@ -130,6 +133,44 @@ pub fn layout_of(type_name: &str) -> Option<&'static TypeLayout> {
     LAYOUTS.iter().find(|l| l.type_name == type_name)
 }
 
+/// Something done with a message type chosen at run time by its name (see [`visit_type`]).
+pub trait TypeVisitor {
+    /// What the visit gives.
+    type Output;
+    /// Called with the type named.
+    fn visit<T: Message>(self) -> Self::Output;
+}
+
+/// Calls `visitor.visit::<T>()` for the message type named `type_name` (any type of
+/// [`LAYOUTS`]); `None` for another name.
+/// Tools that handle any topic (`pbt echo`, `pbt record`, `pbt replay`) start here.
+pub fn visit_type<V: TypeVisitor>(type_name: &str, visitor: V) -> Option<V::Output> {
+    macro_rules! known {
+        ($($t:ty),*) => {
+            $( if type_name == <$t as Message>::TYPE_NAME { return Some(visitor.visit::<$t>()); } )*
+        };
+    }
+    known!(
+        ModuleState,
+        ModuleCommand,
+        ArmKinematics,
+        DynamicsOutput,
+        TrajectorySegment,
+        Heartbeat,
+        Event,
+        PlannerRequest,
+        PlannerReply,
+        WorldState,
+        HostState,
+        HostCommand,
+        GripperCommand,
+        GripperState,
+        LockstepTurn,
+        LockstepDone
+    );
+    None
+}
+
 /// Checks at run time what the compile-time asserts already guarantee, plus the naming rule
 /// (`pbt::<Name>.v<N>`, N ≥ 1, one entry per name); for tools and tests.
 pub fn check_layouts() -> Result<(), String> {
@@ -186,6 +227,49 @@ mod tests {
         assert_eq!(iox_name::<PlannerReply>(), PlannerReply::TYPE_NAME);
         assert_eq!(iox_name::<Heartbeat>(), Heartbeat::TYPE_NAME);
         assert_eq!(iox_name::<Event>(), Event::TYPE_NAME);
+    }
+
+    struct Fields;
+    impl TypeVisitor for Fields {
+        type Output = (&'static [FieldLayout], usize, usize);
+        fn visit<T: Message>(self) -> Self::Output {
+            (T::fields(), size_of::<T>(), align_of::<T>())
+        }
+    }
+
+    #[test]
+    fn every_message_describes_its_fields_without_gaps_beyond_alignment() {
+        for l in LAYOUTS {
+            let (fields, size, align) = visit_type(l.type_name, Fields).unwrap();
+            assert_eq!((size, align), (l.size, l.align), "{}", l.type_name);
+            assert_eq!(fields[0].name, "header", "{}", l.type_name);
+            assert_eq!((fields[0].offset, fields[0].size), (0, 16));
+            let mut end = 0;
+            for f in fields {
+                assert_eq!(f.offset, end, "{}: padding before {}", l.type_name, f.name);
+                end = f.offset + f.size;
+            }
+            assert_eq!(end, size, "{}: padding at the end", l.type_name);
+        }
+        let s = ModuleState {
+            module: 2,
+            theta_rad: -0.0,
+            phi_rad: f64::NAN,
+            ..Default::default()
+        };
+        let bytes = plain_bytes(&s).unwrap();
+        assert_eq!(bytes.len(), 304);
+        let back: ModuleState = from_plain_bytes(bytes).unwrap();
+        assert_eq!(
+            plain_bytes(&back).unwrap(),
+            bytes,
+            "bit for bit, NaN and -0.0 included"
+        );
+        assert!(from_plain_bytes::<ModuleState>(&bytes[1..]).is_none());
+        let f = ModuleState::fields();
+        let theta = f.iter().find(|f| f.name == "theta_rad").unwrap();
+        assert_eq!((theta.ty, theta.size), ("f64", 8));
+        assert_eq!(visit_type("pbt::Nothing.v1", Fields), None);
     }
 
     #[test]

@@ -49,6 +49,67 @@ pub trait Message: ZeroCopySend + Copy + Default + fmt::Debug + Send + 'static {
     fn header_mut(&mut self) -> &mut Header;
     /// The value as JSON, arrays cut to the counts in use (for `pbt echo --json` and logs).
     fn to_json(&self) -> serde_json::Value;
+    /// The top-level fields in declaration order, with offsets and sizes: the layout a reader
+    /// of raw samples needs (the schemas of `pbt record`'s MCAP files). Empty for a type that
+    /// does not describe itself.
+    fn fields() -> &'static [FieldLayout] {
+        &[]
+    }
+}
+
+/// One field of a message as it lies in memory (little-endian, `#[repr(C)]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FieldLayout {
+    /// The field's name.
+    pub name: &'static str,
+    /// Its Rust type as declared (`u64`, `[f64; MAX_JOINTS]`, `Header`).
+    pub ty: &'static str,
+    /// Byte offset from the start of the message.
+    pub offset: usize,
+    /// Size `[bytes]`.
+    pub size: usize,
+}
+
+/// True when `T` is one of this crate's messages (in [`crate::LAYOUTS`] with its size) and its
+/// fields cover it without padding: every byte is a field's, and every field is an integer, a
+/// float or an array or struct of them, so any bit pattern is a valid value.
+fn is_plain<T: Message>() -> bool {
+    let Some(l) = crate::layout_of(T::TYPE_NAME) else {
+        return false;
+    };
+    let mut end = 0;
+    for f in T::fields() {
+        if f.offset != end {
+            return false;
+        }
+        end += f.size;
+    }
+    l.size == size_of::<T>() && end == l.size
+}
+
+/// The bytes of a message as they lie in shared memory (what `pbt record` stores); `None` for a
+/// type that is not one of this crate's padding-free messages.
+#[allow(unsafe_code)]
+pub fn plain_bytes<T: Message>(value: &T) -> Option<&[u8]> {
+    if !is_plain::<T>() {
+        return None;
+    }
+    // SAFETY: `is_plain` checked that every byte of `T` belongs to a field (no padding, so no
+    // uninitialised byte), and the slice borrows `value` for its lifetime.
+    Some(unsafe { core::slice::from_raw_parts((value as *const T).cast::<u8>(), size_of::<T>()) })
+}
+
+/// A message from bytes written by [`plain_bytes`] (what `pbt replay` sends); `None` for a
+/// length other than the type's size or a type that is not one of this crate's messages.
+#[allow(unsafe_code)]
+pub fn from_plain_bytes<T: Message>(bytes: &[u8]) -> Option<T> {
+    if !is_plain::<T>() || bytes.len() != size_of::<T>() {
+        return None;
+    }
+    // SAFETY: the length is the type's size; the fields are integers, floats and arrays of
+    // them (`is_plain`: this crate's messages only), for which every bit pattern is valid;
+    // `read_unaligned` needs no alignment of the source.
+    Some(unsafe { core::ptr::read_unaligned(bytes.as_ptr().cast::<T>()) })
 }
 
 /// Splits a type name like `"pbt::ModuleState.v1"` into base name and version.
@@ -97,6 +158,17 @@ macro_rules! message {
             }
             fn to_json(&self) -> serde_json::Value {
                 self.json_value()
+            }
+            fn fields() -> &'static [$crate::FieldLayout] {
+                const FIELDS: &[$crate::FieldLayout] = &[
+                    $( $crate::FieldLayout {
+                        name: stringify!($field),
+                        ty: stringify!($fty),
+                        offset: core::mem::offset_of!($name, $field),
+                        size: core::mem::size_of::<$fty>(),
+                    }, )*
+                ];
+                FIELDS
             }
         }
     };
