@@ -57,6 +57,11 @@ pub enum Command {
     Plan(crate::plan::PlanArgs),
     /// Integrate the coupled forward dynamics alone (no processes) and print every step.
     Simulate(crate::simulate::SimulateArgs),
+    /// Record every topic of a running arm into an MCAP file (or `--info FILE` on one).
+    Record(pbt_recorder::cli::RecordArgs),
+    /// Publish a recording back into an arm, with its timing; `--rerun`: re-run the
+    /// kinematics and dynamics on a lockstep recording and compare bit for bit.
+    Replay(pbt_recorder::cli::ReplayArgs),
 }
 
 #[derive(Debug, Args, Clone)]

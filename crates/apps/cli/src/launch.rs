@@ -31,6 +31,10 @@ pub struct LaunchArgs {
     /// Save the recording to this `.rrd` file.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Also record every IPC topic into this MCAP file (`pbt record`; `pbt replay` plays it
+    /// back, `pbt replay --rerun` re-runs the pure nodes on a lockstep one).
+    #[arg(long, value_name = "FILE")]
+    pub record_ipc: Option<PathBuf>,
     /// Where the logger sends its recording.
     #[arg(long, value_enum)]
     pub rerun: Option<Sink>,
@@ -127,6 +131,7 @@ pub fn launch(a: &LaunchArgs) -> Result<ExitCode> {
             Sink::Off => RerunSink::Off,
         }),
         record: a.record.clone(),
+        record_ipc: a.record_ipc.clone(),
         connect_url: a.connect.clone(),
         processes: a.processes.as_ref().map(|v| {
             v.iter()

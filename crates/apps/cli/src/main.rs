@@ -8,6 +8,7 @@ mod kin;
 mod launch;
 mod plan;
 mod plot;
+mod record;
 mod simulate;
 mod torque;
 mod workspace;
@@ -58,5 +59,7 @@ fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
         C::Workspace(a) => workspace::workspace(&a),
         C::Plan(a) => plan::plan(&a),
         C::Simulate(a) => simulate::simulate(&a),
+        C::Record(a) => record::record(&a),
+        C::Replay(a) => record::replay(&a),
     }
 }

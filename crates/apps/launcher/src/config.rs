@@ -122,6 +122,9 @@ pub struct LaunchConfig {
     pub rerun: RerunSink,
     /// Recording path for `save`. By default, `<arm>.rrd`.
     pub record: Option<PathBuf>,
+    /// Record every IPC topic into this MCAP file (the `pbt-recorder` process, `pbt record`).
+    /// By default, `None`.
+    pub record_ipc: Option<PathBuf>,
     /// Viewer address for `connect`.
     pub connect_url: Option<String>,
     /// A task step is done only when every measured joint is this close to the step's goal
@@ -159,6 +162,7 @@ impl Default for LaunchConfig {
             restart: RestartConfig::default(),
             rerun: RerunSink::Save,
             record: None,
+            record_ipc: None,
             connect_url: None,
             goal_tolerance_rad: 0.02,
             settle_timeout_s: 3.0,

@@ -42,6 +42,8 @@ pub struct LaunchOptions {
     pub rerun: Option<RerunSink>,
     /// Overrides `[launch] record`.
     pub record: Option<PathBuf>,
+    /// Overrides `[launch] record_ipc`.
+    pub record_ipc: Option<PathBuf>,
     /// Overrides `[launch] connect_url`.
     pub connect_url: Option<String>,
     /// Overrides `[launch] processes`.

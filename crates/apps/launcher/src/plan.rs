@@ -24,6 +24,7 @@ pub fn required_packages(spec: &ArmSpec) -> Vec<String> {
         .iter()
         .map(|k| k.program().to_string())
         .collect();
+    pkgs.push("pbt-recorder".to_string());
     for u in &spec.units {
         if !naming::is_path(&u.driver.plugin) {
             pkgs.push(naming::package_name(&u.driver.plugin));
@@ -60,17 +61,27 @@ pub fn world_serves(spec: &ArmSpec) -> bool {
     })
 }
 
-/// A restarted logger must not overwrite the recording of its first life: `run.rrd` becomes
-/// `run.restart1.rrd`, and so on.
+/// A restarted logger or recorder must not overwrite the recording of its first life:
+/// `run.rrd` becomes `run.restart1.rrd`, `run.mcap` `run.restart1.mcap`, and so on.
 pub(crate) fn rename_recording(spec: &mut ProcessSpec, restart: u32) {
-    if let Some(k) = spec.args.iter().position(|a| a == "--save") {
-        if let Some(path) = spec.args.get_mut(k + 1) {
-            let p = PathBuf::from(path.as_str());
-            let base = p.file_stem().and_then(|s| s.to_str()).unwrap_or("run");
-            let base = base.split(".restart").next().unwrap_or(base).to_string();
-            let name = format!("{base}.restart{restart}.rrd");
-            *path = p.with_file_name(name).display().to_string();
-        }
+    let Some(k) = spec
+        .args
+        .iter()
+        .position(|a| a == "--save" || a == "--output")
+    else {
+        return;
+    };
+    if let Some(path) = spec.args.get_mut(k + 1) {
+        let p = PathBuf::from(path.as_str());
+        let ext = p
+            .extension()
+            .and_then(|s| s.to_str())
+            .unwrap_or("rrd")
+            .to_string();
+        let base = p.file_stem().and_then(|s| s.to_str()).unwrap_or("run");
+        let base = base.split(".restart").next().unwrap_or(base).to_string();
+        let name = format!("{base}.restart{restart}.{ext}");
+        *path = p.with_file_name(name).display().to_string();
     }
 }
 
@@ -237,6 +248,36 @@ pub(crate) fn process_specs(
             }
         }
     }
+    if let Some(path) = &cfg.record_ipc {
+        let name = "pbt-recorder";
+        let program = bin.join(name);
+        if !program.is_file() {
+            return Err(LaunchError::Missing {
+                what: format!("program {name}"),
+                path: program,
+                hint: build_hint(name),
+            });
+        }
+        let mut args = base.clone();
+        args.extend(["--output".to_string(), path.display().to_string()]);
+        // Polling 1 kHz topics beside the arm: below the world and the drivers.
+        if cfg.rt_priority > 20 {
+            args.extend([
+                "--rt-priority".to_string(),
+                (cfg.rt_priority - 20).to_string(),
+            ]);
+        }
+        // First, so that it records every process from its start.
+        out.insert(
+            0,
+            ProcessSpec {
+                name: "recorder".into(),
+                program,
+                args,
+                heartbeats: true,
+            },
+        );
+    }
     Ok(out)
 }
 
@@ -247,7 +288,7 @@ pub(crate) fn process_specs(
 pub(crate) fn lockstep(
     spec: &ArmSpec,
     cfg: &LaunchConfig,
-    specs: &mut [ProcessSpec],
+    specs: &mut Vec<ProcessSpec>,
     runs_task: bool,
 ) -> Result<(), LaunchError> {
     for (i, u) in spec.units.iter().enumerate() {
@@ -291,6 +332,12 @@ pub(crate) fn lockstep(
     let planner = specs.iter().any(|p| p.name == "planner");
     if runs_task && planner {
         names.push("launcher".into());
+    }
+    // The recorder takes its turn last in every tick, and starts last: it subscribes to every
+    // topic before it joins, so before the world's first tick.
+    if let Some(i) = specs.iter().position(|p| p.name == "recorder") {
+        let recorder = specs.remove(i);
+        specs.push(recorder);
     }
     if let Some(world) = specs.iter_mut().find(|p| p.name == "world") {
         world.args.extend([
@@ -392,5 +439,13 @@ mod tests {
         assert_eq!(spec.args[1], "/tmp/x/run.restart1.rrd");
         rename_recording(&mut spec, 2);
         assert_eq!(spec.args[1], "/tmp/x/run.restart2.rrd");
+        let mut spec = ProcessSpec {
+            name: "recorder".into(),
+            program: PathBuf::from("pbt-recorder"),
+            args: vec!["--output".into(), "ipc.mcap".into()],
+            heartbeats: true,
+        };
+        rename_recording(&mut spec, 1);
+        assert_eq!(spec.args[1], "ipc.restart1.mcap");
     }
 }

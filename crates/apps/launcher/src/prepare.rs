@@ -39,6 +39,9 @@ impl Launch {
                 cfg.rerun = RerunSink::Save;
             }
         }
+        if let Some(r) = &opts.record_ipc {
+            cfg.record_ipc = Some(r.clone());
+        }
         if let Some(u) = &opts.connect_url {
             cfg.connect_url = Some(u.clone());
         }

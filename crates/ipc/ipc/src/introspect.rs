@@ -81,6 +81,42 @@ impl Visitor for CountPubSub<'_> {
     }
 }
 
+/// The publish-subscribe topics of an arm as (topic relative to the arm, full service name,
+/// type name), without opening any (cheap enough to call every few hundred milliseconds).
+pub fn pubsub_topics(ns: &Namespace) -> Result<Vec<(String, String, String)>, IntrospectError> {
+    let config = domain_config(ns)?;
+    let mut out = Vec::new();
+    ipc::Service::list(&config, |s| {
+        if let StaticPattern::PublishSubscribe(p) = s.static_details.messaging_pattern() {
+            let service = s.static_details.name().as_str().to_string();
+            let topic = ns.relative(&service).unwrap_or(&service).to_string();
+            out.push((
+                topic,
+                service,
+                type_name_of(&p.message_type_details().payload),
+            ));
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    })
+    .map_err(|e| IntrospectError::List {
+        arm: ns.arm().to_string(),
+        cause: Box::new(e),
+    })?;
+    out.sort();
+    Ok(out)
+}
+
+/// A token that changes when a service of the arm is created or removed: the modification
+/// time of the directory holding the services' static configs (one `stat`). A recorder lists
+/// the services again ([`pubsub_topics`], which reads every service and checks its nodes) only
+/// when it changed. `None` while the directory does not exist.
+pub fn services_stamp(ns: &Namespace) -> Result<Option<std::time::SystemTime>, IntrospectError> {
+    let config = domain_config(ns)?;
+    let dir = config.global.service_dir();
+    let dir = std::path::PathBuf::from(dir.to_string());
+    Ok(std::fs::metadata(dir).and_then(|m| m.modified()).ok())
+}
+
 /// Lists the services of an arm with their types and port counts.
 pub fn list_topics(
     ns: &Namespace,

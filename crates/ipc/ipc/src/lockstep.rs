@@ -65,7 +65,13 @@ pub struct Participant {
     name: FixedStr<48>,
     stage: u8,
     last_tick: u64,
+    /// When the last join was sent, until the first turn (of any stage) is seen.
+    joined_at: Option<Instant>,
 }
+
+/// How often a participant repeats its join while no turn has come: a join sent before the
+/// coordinator subscribed is lost (the reports keep no history).
+const REJOIN_EVERY: Duration = Duration::from_millis(250);
 
 impl Participant {
     /// Joins the run as `node`'s name at `stage` (announces itself to the world).
@@ -77,6 +83,7 @@ impl Participant {
             name: FixedStr::new(node.name()),
             stage,
             last_tick: 0,
+            joined_at: Some(Instant::now()),
         };
         p.report(LockstepReport::Join, 0)?;
         Ok(p)
@@ -98,7 +105,17 @@ impl Participant {
     pub fn wait_turn(&mut self, node: &Node, timeout: Duration) -> Result<Wait, LockstepError> {
         let deadline = Instant::now() + timeout;
         loop {
-            if let Some(t) = self.turns.latest_value()? {
+            let turn = self.turns.latest_value()?;
+            if turn.is_some() {
+                self.joined_at = None;
+            } else if self
+                .joined_at
+                .is_some_and(|at| at.elapsed() >= REJOIN_EVERY)
+            {
+                self.report(LockstepReport::Join, 0)?;
+                self.joined_at = Some(Instant::now());
+            }
+            if let Some(t) = turn {
                 if t.stage == self.stage && t.tick > self.last_tick {
                     self.last_tick = t.tick;
                     pbt_model::clock::set_lockstep_ns(t.sim_time_ns.max(1));

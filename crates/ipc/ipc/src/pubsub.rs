@@ -135,23 +135,47 @@ impl<T: Message> Publisher<T> {
         self.send(T::default(), None, fill)
     }
 
+    /// Sends `value` with its header as it is — sequence and stamp — for a replay that must
+    /// be bit for bit what was recorded; the publisher's own count continues from it.
+    pub fn publish_verbatim(&self, value: &T) -> Result<SendReport, SendError> {
+        self.send_sample(*value, |_| None)
+    }
+
     fn send(
         &self,
         init: T,
         stamp_ns: Option<u64>,
         fill: impl FnOnce(&mut T),
     ) -> Result<SendReport, SendError> {
+        self.send_sample(init, |v| {
+            fill(v);
+            Some(stamp_ns.unwrap_or_else(monotonic_ns))
+        })
+    }
+
+    /// Sends `init` after `fill`; a stamp from `fill` means "number and stamp it", `None`
+    /// "keep its header".
+    fn send_sample(
+        &self,
+        init: T,
+        fill: impl FnOnce(&mut T) -> Option<u64>,
+    ) -> Result<SendReport, SendError> {
         let sample = self.port.loan_uninit().map_err(|e| SendError::Loan {
             service: self.name.clone(),
             cause: Box::new(e),
         })?;
         let mut sample = sample.write_payload(init);
-        fill(sample.payload_mut());
-        let sequence = self.sequence.get() + 1;
+        let sequence = match fill(sample.payload_mut()) {
+            Some(stamp_ns) => {
+                let sequence = self.sequence.get() + 1;
+                let header = sample.payload_mut().header_mut();
+                header.sequence = sequence;
+                header.stamp_ns = stamp_ns;
+                sequence
+            }
+            None => sample.payload().header().sequence,
+        };
         self.sequence.set(sequence);
-        let header = sample.payload_mut().header_mut();
-        header.sequence = sequence;
-        header.stamp_ns = stamp_ns.unwrap_or_else(monotonic_ns);
         let delivered = sample.send().map_err(|e| SendError::Send {
             service: self.name.clone(),
             cause: Box::new(e),

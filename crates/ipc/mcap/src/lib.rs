@@ -34,7 +34,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use pbt_msgs::{from_plain_bytes, plain_bytes, Message};
+use pbt_msgs::{from_plain_bytes, plain_bytes, visit_type, Message, TypeVisitor};
 use serde_json::{json, Value};
 
 /// Schema encoding of every pbt schema: the JSON layout description of [`schema_json`].
@@ -195,6 +195,79 @@ impl McapWriter {
         Ok(ChannelId(id))
     }
 
+    /// The channel of `topic` carrying the message type named `type_name` (for a writer that
+    /// learns the types at run time); an error for a type this build does not know.
+    pub fn channel_for(&mut self, topic: &str, type_name: &str) -> Result<ChannelId, McapError> {
+        struct Add<'a> {
+            writer: &'a mut McapWriter,
+            topic: &'a str,
+        }
+        impl TypeVisitor for Add<'_> {
+            type Output = Result<ChannelId, McapError>;
+            fn visit<T: Message>(self) -> Self::Output {
+                self.writer.channel::<T>(self.topic)
+            }
+        }
+        visit_type(
+            type_name,
+            Add {
+                writer: self,
+                topic,
+            },
+        )
+        .unwrap_or_else(|| {
+            Err(McapError::Layout {
+                topic: topic.to_string(),
+                why: format!("{type_name} is not a message type of this build"),
+            })
+        })
+    }
+
+    /// Writes one sample given as its bytes ([`pbt_msgs::plain_bytes`]), taken at
+    /// `log_time_ns`; the sequence and stamp are read from its header.
+    pub fn write_bytes(
+        &mut self,
+        channel: ChannelId,
+        bytes: &[u8],
+        log_time_ns: u64,
+    ) -> Result<(), McapError> {
+        let size = self
+            .types
+            .get(&channel.0)
+            .and_then(|t| pbt_msgs::layout_of(t))
+            .map(|l| l.size);
+        if size != Some(bytes.len()) {
+            return Err(McapError::Layout {
+                topic: format!("channel {}", channel.0),
+                why: format!("{} bytes for a message of {size:?} bytes", bytes.len()),
+            });
+        }
+        let word = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap_or_default());
+        self.put(channel, bytes, word(0), word(8), log_time_ns)
+    }
+
+    fn put(
+        &mut self,
+        channel: ChannelId,
+        bytes: &[u8],
+        sequence: u64,
+        stamp_ns: u64,
+        log_time_ns: u64,
+    ) -> Result<(), McapError> {
+        let header = mcap::records::MessageHeader {
+            channel_id: channel.0,
+            sequence: sequence as u32,
+            log_time: log_time_ns,
+            publish_time: stamp_ns,
+        };
+        self.inner
+            .write_to_known_channel(&header, bytes)
+            .map_err(|e| self.fmt_err(e))?;
+        self.summary.messages += 1;
+        self.summary.payload_bytes += bytes.len() as u64;
+        Ok(())
+    }
+
     /// Writes one sample taken at `log_time_ns`.
     pub fn write<T: Message>(
         &mut self,
@@ -211,19 +284,8 @@ impl McapWriter {
         let Some(bytes) = plain_bytes(value) else {
             unreachable!("checked when the channel was added");
         };
-        let h = value.header();
-        let header = mcap::records::MessageHeader {
-            channel_id: channel.0,
-            sequence: h.sequence as u32,
-            log_time: log_time_ns,
-            publish_time: h.stamp_ns,
-        };
-        self.inner
-            .write_to_known_channel(&header, bytes)
-            .map_err(|e| self.fmt_err(e))?;
-        self.summary.messages += 1;
-        self.summary.payload_bytes += bytes.len() as u64;
-        Ok(())
+        let h = *value.header();
+        self.put(channel, bytes, h.sequence, h.stamp_ns, log_time_ns)
     }
 
     /// Messages and payload bytes written so far.

@@ -63,7 +63,7 @@ pub use health::{
 pub use host::{HostCommand, HostState};
 pub use lockstep::{
     LockstepDone, LockstepReport, LockstepTurn, LAST_STAGE, STAGE_DRIVERS, STAGE_DYNAMICS,
-    STAGE_KINEMATICS, STAGE_PLANNER, STAGE_TASKS, STAGE_WORLD,
+    STAGE_KINEMATICS, STAGE_PLANNER, STAGE_RECORDER, STAGE_TASKS, STAGE_WORLD,
 };
 pub use message::{
     from_plain_bytes, monotonic_ns, plain_bytes, split_type_name, FieldLayout, Header, Message,

@@ -23,8 +23,11 @@ pub const STAGE_TASKS: u8 = 4;
 /// The planner and executor (answers the task runner's requests of the same tick, streams the
 /// setpoints the drivers take at the next tick).
 pub const STAGE_PLANNER: u8 = 5;
+/// The IPC recorder (`pbt record --lockstep`): it takes everything the tick published, so a
+/// lockstep recording holds every sample, stamped with its tick.
+pub const STAGE_RECORDER: u8 = 6;
 /// The last stage.
-pub const LAST_STAGE: u8 = STAGE_PLANNER;
+pub const LAST_STAGE: u8 = STAGE_RECORDER;
 
 /// What a [`LockstepDone`] says.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
