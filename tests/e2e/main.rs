@@ -7,6 +7,8 @@ use std::time::Duration;
 
 const ARM: &str = "configs/two_module_arm.toml";
 
+mod record;
+
 /// The largest goal error of a task's steps from the launch summary `[mrad]`.
 fn max_goal_error(out: &str) -> f64 {
     out.split("max goal error ")

@@ -93,6 +93,18 @@ pub fn schema_json<T: Message>() -> Value {
     })
 }
 
+/// How a writer compresses its chunks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Compression {
+    /// zstd: the smallest files (the default).
+    #[default]
+    Zstd,
+    /// lz4: faster, larger.
+    Lz4,
+    /// None: the samples' bytes as they are.
+    None,
+}
+
 /// A channel of a [`McapWriter`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ChannelId(u16);
@@ -129,6 +141,15 @@ impl std::fmt::Debug for McapWriter {
 impl McapWriter {
     /// Creates (or replaces) `path`; `arm` goes into the file's `pbt` metadata record.
     pub fn create(path: &Path, arm: &str) -> Result<McapWriter, McapError> {
+        Self::create_with(path, arm, Compression::default())
+    }
+
+    /// [`McapWriter::create`] with another compression.
+    pub fn create_with(
+        path: &Path,
+        arm: &str,
+        compression: Compression,
+    ) -> Result<McapWriter, McapError> {
         let file = File::create(path).map_err(|source| McapError::Io {
             path: path.to_path_buf(),
             source,
@@ -137,7 +158,13 @@ impl McapWriter {
             path: path.to_path_buf(),
             source,
         };
+        let compression = match compression {
+            Compression::Zstd => Some(mcap::Compression::Zstd),
+            Compression::Lz4 => Some(mcap::Compression::Lz4),
+            Compression::None => None,
+        };
         let mut inner = mcap::WriteOptions::new()
+            .compression(compression)
             .profile(PROFILE)
             .library(concat!("pbt-mcap ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))

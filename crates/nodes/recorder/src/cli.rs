@@ -34,6 +34,9 @@ pub struct RecordArgs {
     /// participant named `recorder`; `pbt launch --lockstep --record-ipc` does this).
     #[arg(long)]
     pub lockstep: bool,
+    /// Chunk compression.
+    #[arg(long, value_enum, default_value = "zstd")]
+    pub compression: CompressionArg,
     /// Poll under `SCHED_FIFO` at this priority (0: no).
     #[arg(long, default_value_t = 0)]
     pub rt_priority: u8,
@@ -46,6 +49,17 @@ pub struct RecordArgs {
     /// Print the end report (or `--info`) as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--compression`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CompressionArg {
+    /// The smallest files.
+    Zstd,
+    /// Faster, larger.
+    Lz4,
+    /// None.
+    None,
 }
 
 /// `pbt replay`: a recording published back into an arm's namespace.
@@ -107,6 +121,11 @@ pub fn record(args: &RecordArgs, out: &mut dyn Write) -> anyhow::Result<ExitCode
     opts.duration = args.duration;
     opts.lockstep = args.lockstep;
     opts.rt_priority = Some(args.rt_priority);
+    opts.compression = match args.compression {
+        CompressionArg::Zstd => pbt_mcap::Compression::Zstd,
+        CompressionArg::Lz4 => pbt_mcap::Compression::Lz4,
+        CompressionArg::None => pbt_mcap::Compression::None,
+    };
     if let Some(config) = &args.config {
         let spec = pbt_model::load(config)?;
         opts.upfront = crate::arm_topics(&ns, &spec);

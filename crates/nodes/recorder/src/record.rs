@@ -40,6 +40,8 @@ pub struct RecordOptions {
     /// ([`arm_topics`]): a lossless topic keeps no history, so a topic found only by a later
     /// scan loses what was sent before (a launch's first trajectory). By default, none.
     pub upfront: Vec<(String, String, String)>,
+    /// Chunk compression. By default, zstd.
+    pub compression: pbt_mcap::Compression,
     /// `SCHED_FIFO` priority for the polling thread (not the writer's): beside a launch's
     /// busy processes on 2 cores, the recorder at normal priority got a third of its polls.
     /// By default, this is `None`.
@@ -60,6 +62,7 @@ impl RecordOptions {
             lockstep: false,
             rt_priority: None,
             upfront: Vec::new(),
+            compression: pbt_mcap::Compression::Zstd,
         }
     }
 }
@@ -349,7 +352,7 @@ pub fn record(
         },
     )
     .map_err(ipc)?;
-    let writer = McapWriter::create(&opts.output, ns.arm())?;
+    let writer = McapWriter::create_with(&opts.output, ns.arm(), opts.compression)?;
     let (tx, rx) = sync_channel(opts.queue.max(1));
     let file = std::thread::Builder::new()
         .name("mcap-writer".into())
@@ -402,8 +405,17 @@ pub fn record(
         })
         .cloned()
         .collect();
+    // Opening a subscriber takes milliseconds: the open ones are drained after each, or the
+    // first ones' buffers overflow while the last are opened.
+    let drain = |taps: &mut Vec<(Box<dyn Tap>, TopicCount)>| -> Result<(), RecordError> {
+        for (i, (tap, count)) in taps.iter_mut().enumerate() {
+            tap.drain(i as u16, &tx, count)?;
+        }
+        Ok(())
+    };
     for t in upfront.into_iter().chain(scanner.scan().map_err(ipc)?) {
         open(&mut taps, t, notice)?;
+        drain(&mut taps)?;
     }
     let (found_tx, found) = std::sync::mpsc::channel();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -430,10 +442,9 @@ pub fn record(
         |_| -> Result<Flow, RecordError> {
             while let Ok(t) = found.try_recv() {
                 open(&mut taps, t, notice)?;
+                drain(&mut taps)?;
             }
-            for (i, (tap, count)) in taps.iter_mut().enumerate() {
-                tap.drain(i as u16, &tx, count)?;
-            }
+            drain(&mut taps)?;
             Ok(match opts.duration {
                 Some(d) if start.elapsed() >= d => Flow::Stop,
                 _ => Flow::Continue,

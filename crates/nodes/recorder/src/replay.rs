@@ -61,7 +61,7 @@ pub struct ReplayReport {
     pub passes: u32,
     /// Wall time `[s]`.
     pub seconds: f64,
-    /// The recording's own span (first to last log time) `[s]`.
+    /// The replayed samples' span in the recording (first to last log time) `[s]`.
     pub recorded_seconds: f64,
     /// True when SIGINT/SIGTERM ended it.
     pub interrupted: bool,
@@ -186,10 +186,10 @@ pub fn replay(
         let mut t0: Option<u64> = None;
         for s in recording.samples() {
             let s = s?;
-            span = (span.0.min(s.log_time_ns), span.1.max(s.log_time_ns));
             if !opts.filter.takes(&s.topic) {
                 continue;
             }
+            span = (span.0.min(s.log_time_ns), span.1.max(s.log_time_ns));
             if let Rate::Times(rate) = opts.rate {
                 let first = *t0.get_or_insert(s.log_time_ns);
                 let due = Duration::from_secs_f64(

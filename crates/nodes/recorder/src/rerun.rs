@@ -155,6 +155,9 @@ impl TypeVisitor for Open<'_> {
     }
 }
 
+/// An output topic: its name, its subscriber and what the re-run published on it.
+type Output = (String, Box<dyn Collect>, Vec<Vec<u8>>);
+
 struct Input {
     topic: String,
     type_name: String,
@@ -244,7 +247,7 @@ pub fn rerun(
         },
     )
     .map_err(ipc)?;
-    let mut collect: Vec<(String, Box<dyn Collect>, Vec<Vec<u8>>)> = Vec::new();
+    let mut collect: Vec<Output> = Vec::new();
     for (topic, (type_name, _)) in &recorded {
         let service = ns.resolve(topic);
         let c = visit_type(
