@@ -231,6 +231,35 @@ fn a_launch_records_every_topic_into_mcap_that_the_official_reader_reads_and_a_r
         replayed == all_states,
         "the replayed states differ from the recorded ones"
     );
+    // Flat out and in a loop until SIGTERM: several passes, each the whole file.
+    let mut looping = Command::new(bin_dir().join("pbt"))
+        .args([
+            "replay",
+            run.to_str().unwrap(),
+            "--namespace",
+            &ns2,
+            "--rate",
+            "max",
+            "--loop",
+        ])
+        .args(["--topics", "module/1/state", "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    pbt_test_support::term(looping.id());
+    let looped = looping.wait_with_output().unwrap();
+    assert!(looped.status.success(), "{}", text(&looped));
+    let v: serde_json::Value = serde_json::from_slice(&looped.stdout).unwrap();
+    let passes = v["passes"].as_u64().unwrap();
+    assert!(passes >= 2 && v["interrupted"] == true, "{v}");
+    let sent = v["published"]["module/1/state"].as_u64().unwrap();
+    let n = all_states.len() as u64;
+    assert!(
+        sent >= n && sent <= passes * n,
+        "{sent} states in {passes} passes of {n}"
+    );
     // A recording of a free-running launch cannot drive a deterministic re-run.
     let e = pbt(&[
         "replay",

@@ -394,6 +394,11 @@ pub fn record(
         }
         Ok(())
     };
+    // In a lockstep run, what arrives before the first turn is logged at tick 0's time (the
+    // epoch), so that a re-run sends it before tick 1.
+    if opts.lockstep {
+        pbt_model::clock::set_lockstep_ns(pbt_ipc::lockstep::EPOCH_NS);
+    }
     // Subscribed before the first cycle: in a lockstep run, before the recorder joins and so
     // before the world's first tick (lossless topics keep no history for a late subscriber).
     let mut scanner = Scanner::new(ns, &opts.filter);

@@ -5,7 +5,8 @@
 //! recorder (the last stage) took them all at that tick. The re-run hands out the same ticks:
 //! before the kinematics' turn of tick t it publishes what the world and the drivers published
 //! in tick t (module, host, world and gripper states) and what the later stages published in
-//! tick t − 1 (commands, trajectories, events), each with its recorded header; then it gives
+//! tick t − 1 (commands, trajectories, events), each with its recorded header (and before
+//! tick 1, what the recorder took before the first turn); then it gives
 //! the kinematics and dynamics their turns and takes what they publish. Same inputs in the same
 //! order at the same clock: the outputs must be the recorded ones, bit for bit.
 
@@ -13,7 +14,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use pbt_ipc::lockstep::{Coordinator, Stages};
+use pbt_ipc::lockstep::{Coordinator, Stages, EPOCH_NS};
 use pbt_ipc::{Node, NodeOptions, Subscriber};
 use pbt_mcap::{McapError, Recording};
 use pbt_msgs::{
@@ -290,6 +291,11 @@ pub fn rerun(
     ));
     let mut sinks = Sinks::new(&node);
     let mut report = RerunReport::default();
+    // What the recorder took before the first turn (logged at the epoch, tick 0) goes first.
+    for i in by_time.get(&EPOCH_NS).into_iter().flatten() {
+        sinks.send(&i.topic, &i.type_name, &i.bytes).map_err(ipc)?;
+        report.inputs += 1;
+    }
     let mut previous: Option<u64> = None;
     let empty = Vec::new();
     for (&tick, &time) in &ticks {
