@@ -232,7 +232,7 @@ fn a_launch_records_every_topic_into_mcap_that_the_official_reader_reads_and_a_r
         "the replayed states differ from the recorded ones"
     );
     // Flat out and in a loop until SIGTERM: several passes, each the whole file.
-    let mut looping = Command::new(bin_dir().join("pbt"))
+    let looping = Command::new(bin_dir().join("pbt"))
         .args([
             "replay",
             run.to_str().unwrap(),
