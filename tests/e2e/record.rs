@@ -68,6 +68,23 @@ fn official_read(path: &Path) -> serde_json::Value {
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
+/// Reads `stream` until a line containing `needle` (panics at its end); the rest of the stream
+/// is drained on a thread, so that the writer never blocks on a full pipe.
+fn wait_for_line(stream: std::process::ChildStderr, needle: &str) -> String {
+    use std::io::BufRead;
+    let mut lines = std::io::BufReader::new(stream).lines();
+    let mut seen = String::new();
+    for l in lines.by_ref().map_while(Result::ok) {
+        seen += &l;
+        seen.push('\n');
+        if l.contains(needle) {
+            std::thread::spawn(move || for _ in lines {});
+            return seen;
+        }
+    }
+    panic!("no line with {needle:?}:\n{seen}");
+}
+
 fn temp_dir(ns: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(ns);
     std::fs::create_dir_all(&dir).unwrap();
@@ -101,10 +118,12 @@ fn a_launch_records_every_topic_into_mcap_that_the_official_reader_reads_and_a_r
         .args(["record", "--namespace", &ns, "-o", side.to_str().unwrap()])
         .args(["--topics", "module/*/state"])
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // Once it polls (its subscribers open), a second of states.
+    let _said = wait_for_line(side_rec.stderr.take().unwrap(), "pbt record: polling");
+    std::thread::sleep(std::time::Duration::from_millis(1000));
     pbt_test_support::term(side_rec.id());
     assert!(side_rec.wait().unwrap().success());
     let (code, out) = l.finish();
@@ -197,8 +216,8 @@ fn a_launch_records_every_topic_into_mcap_that_the_official_reader_reads_and_a_r
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // The recorder subscribes at once (the arm's topics from its config) before the replay.
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // The recorder subscribes (the arm's topics from its config) before the replay starts.
+    let _said = wait_for_line(rec.stderr.take().unwrap(), "pbt record: polling");
     let started = std::time::Instant::now();
     let replay = pbt(&[
         "replay",

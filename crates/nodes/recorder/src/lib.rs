@@ -9,6 +9,7 @@
 
 pub mod cli;
 mod filter;
+mod ports;
 mod record;
 mod replay;
 mod rerun;

@@ -5,9 +5,11 @@ use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::time::{Duration, Instant};
 
 use pbt_ipc::introspect::pubsub_topics;
-use pbt_ipc::{CycleOptions, Flow, Node, NodeOptions, SeqStatus, Subscriber};
+use pbt_ipc::{CycleOptions, Flow, Node, NodeOptions, SeqStatus};
 use pbt_mcap::{McapError, McapWriter, WriteSummary};
-use pbt_msgs::{monotonic_ns, plain_bytes, visit_type, Message, Namespace, Topic, TypeVisitor};
+use pbt_msgs::{monotonic_ns, Message, Namespace, Topic};
+
+use crate::ports::BytesIn;
 
 use crate::TopicFilter;
 
@@ -182,59 +184,30 @@ enum Item {
     },
 }
 
-/// One subscribed topic, whatever its type.
-trait Tap {
-    fn drain(
-        &mut self,
-        channel: u16,
-        tx: &SyncSender<Item>,
-        count: &mut TopicCount,
-    ) -> Result<(), RecordError>;
-}
-
-struct Typed<T: Message>(Subscriber<T>);
-
-impl<T: Message> Tap for Typed<T> {
-    fn drain(
-        &mut self,
-        channel: u16,
-        tx: &SyncSender<Item>,
-        count: &mut TopicCount,
-    ) -> Result<(), RecordError> {
-        while let Some(r) = self.0.next().map_err(ipc)? {
-            if let SeqStatus::Gap { missed } = r.status() {
-                count.missed += missed;
-            }
-            let Some(bytes) = plain_bytes(r.value()) else {
-                return Err(ipc(format!("{} has no plain byte layout", T::TYPE_NAME)));
-            };
-            let item = Item::Sample {
-                channel,
-                log_time_ns: monotonic_ns(),
-                bytes: bytes.into(),
-            };
-            match tx.try_send(item) {
-                Ok(()) => count.recorded += 1,
-                Err(TrySendError::Full(_)) => count.dropped += 1,
-                Err(TrySendError::Disconnected(_)) => return Err(ipc("the file writer stopped")),
-            }
+/// Drains one subscribed topic into the writer's queue, counting gaps and drops.
+fn drain_into(
+    port: &mut dyn BytesIn,
+    channel: u16,
+    tx: &SyncSender<Item>,
+    count: &mut TopicCount,
+) -> Result<(), RecordError> {
+    port.drain(&mut |bytes, status| {
+        if let SeqStatus::Gap { missed } = status {
+            count.missed += missed;
+        }
+        let item = Item::Sample {
+            channel,
+            log_time_ns: monotonic_ns(),
+            bytes: bytes.into(),
+        };
+        match tx.try_send(item) {
+            Ok(()) => count.recorded += 1,
+            Err(TrySendError::Full(_)) => count.dropped += 1,
+            Err(TrySendError::Disconnected(_)) => return Err("the file writer stopped".into()),
         }
         Ok(())
-    }
-}
-
-struct Open<'a> {
-    node: &'a Node,
-    service: &'a str,
-}
-
-impl TypeVisitor for Open<'_> {
-    type Output = Result<Box<dyn Tap>, String>;
-    fn visit<T: Message>(self) -> Self::Output {
-        let topic = Topic::<T>::custom(self.service).map_err(|e| e.to_string())?;
-        let sub = self.node.subscriber(&topic).map_err(|e| e.to_string())?;
-        Ok(Box::new(Typed(sub)))
-    }
+    })
+    .map_err(ipc)
 }
 
 /// The topics every launch of `spec` has (module states and commands, kinematics, dynamics,
@@ -358,19 +331,13 @@ pub fn record(
         .name("mcap-writer".into())
         .spawn(move || write_file(writer, rx))
         .map_err(ipc)?;
-    let mut taps: Vec<(Box<dyn Tap>, TopicCount)> = Vec::new();
-    let open = |taps: &mut Vec<(Box<dyn Tap>, TopicCount)>,
+    let mut taps: Vec<(Box<dyn BytesIn>, TopicCount)> = Vec::new();
+    let open = |taps: &mut Vec<(Box<dyn BytesIn>, TopicCount)>,
                 (topic, service, type_name): (String, String, String),
                 notice: &mut dyn FnMut(&str)|
      -> Result<(), RecordError> {
-        match visit_type(
-            &type_name,
-            Open {
-                node: &node,
-                service: &service,
-            },
-        ) {
-            Some(Ok(tap)) => {
+        match crate::ports::subscribe(&node, &service, &type_name) {
+            Ok(tap) => {
                 let channel = Item::Channel {
                     topic: topic.clone(),
                     type_name: type_name.clone(),
@@ -387,10 +354,7 @@ pub fn record(
                     },
                 ));
             }
-            Some(Err(why)) => notice(&format!("not recording {topic}: {why}")),
-            None => notice(&format!(
-                "not recording {topic}: {type_name} is unknown to this build"
-            )),
+            Err(why) => notice(&format!("not recording {topic}: {why}")),
         }
         Ok(())
     };
@@ -412,15 +376,23 @@ pub fn record(
         .collect();
     // Opening a subscriber takes milliseconds: the open ones are drained after each, or the
     // first ones' buffers overflow while the last are opened.
-    let drain = |taps: &mut Vec<(Box<dyn Tap>, TopicCount)>| -> Result<(), RecordError> {
+    let drain = |taps: &mut Vec<(Box<dyn BytesIn>, TopicCount)>| -> Result<(), RecordError> {
         for (i, (tap, count)) in taps.iter_mut().enumerate() {
-            tap.drain(i as u16, &tx, count)?;
+            drain_into(tap.as_mut(), i as u16, &tx, count)?;
         }
         Ok(())
     };
-    for t in upfront.into_iter().chain(scanner.scan().map_err(ipc)?) {
-        open(&mut taps, t, notice)?;
-        drain(&mut taps)?;
+    let mut initial: Vec<_> = upfront
+        .into_iter()
+        .chain(scanner.scan().map_err(ipc)?)
+        .collect();
+    // In a lockstep run they are opened now, before the recorder joins (nothing runs until
+    // then); otherwise in the first cycle, right after the loop's own start-up (its heartbeat
+    // service took ~50 ms in a debug build: 52 samples of each topic overflowed meanwhile).
+    if opts.lockstep {
+        for t in initial.drain(..) {
+            open(&mut taps, t, notice)?;
+        }
     }
     let (found_tx, found) = std::sync::mpsc::channel();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -442,9 +414,22 @@ pub fn record(
         }
     }
     let start = Instant::now();
+    let mut polling = false;
     let result = node.run_cycle(
         &CycleOptions::new(opts.poll),
         |_| -> Result<Flow, RecordError> {
+            if !polling {
+                for t in initial.drain(..) {
+                    open(&mut taps, t, notice)?;
+                    drain(&mut taps)?;
+                }
+                polling = true;
+                notice(&format!(
+                    "polling {} topics every {:?}",
+                    taps.len(),
+                    opts.poll
+                ));
+            }
             while let Ok(t) = found.try_recv() {
                 open(&mut taps, t, notice)?;
                 drain(&mut taps)?;

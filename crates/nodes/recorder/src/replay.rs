@@ -4,9 +4,11 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use pbt_ipc::{Node, NodeOptions, Publisher};
+use pbt_ipc::{Node, NodeOptions};
 use pbt_mcap::{McapError, Recording};
-use pbt_msgs::{from_plain_bytes, visit_type, Message, Namespace, Topic, TypeVisitor};
+use pbt_msgs::Namespace;
+
+use crate::ports::BytesOut;
 
 use crate::TopicFilter;
 
@@ -86,41 +88,11 @@ pub enum ReplayError {
     Ipc(String),
 }
 
-/// A publisher of one topic, whatever its type, sending recorded bytes verbatim.
-pub(crate) trait Sink {
-    fn send(&self, bytes: &[u8]) -> Result<(), String>;
-}
-
-struct Typed<T: Message>(Publisher<T>);
-
-impl<T: Message> Sink for Typed<T> {
-    fn send(&self, bytes: &[u8]) -> Result<(), String> {
-        let value: T = from_plain_bytes(bytes)
-            .ok_or_else(|| format!("{} bytes are not a {}", bytes.len(), T::TYPE_NAME))?;
-        self.0.publish_verbatim(&value).map_err(|e| e.to_string())?;
-        Ok(())
-    }
-}
-
-struct Open<'a> {
-    node: &'a Node,
-    service: &'a str,
-}
-
-impl TypeVisitor for Open<'_> {
-    type Output = Result<Box<dyn Sink>, String>;
-    fn visit<T: Message>(self) -> Self::Output {
-        let topic = Topic::<T>::custom(self.service).map_err(|e| e.to_string())?;
-        let publisher = self.node.publisher(&topic).map_err(|e| e.to_string())?;
-        Ok(Box::new(Typed(publisher)))
-    }
-}
-
 /// The publishers of a replay, opened on first use.
 pub(crate) struct Sinks<'n> {
     node: &'n Node,
     ns: Namespace,
-    open: BTreeMap<String, Box<dyn Sink>>,
+    open: BTreeMap<String, Box<dyn BytesOut>>,
 }
 
 impl<'n> Sinks<'n> {
@@ -141,15 +113,8 @@ impl<'n> Sinks<'n> {
     ) -> Result<(), String> {
         if !self.open.contains_key(topic) {
             let service = self.ns.resolve(topic);
-            let sink = visit_type(
-                type_name,
-                Open {
-                    node: self.node,
-                    service: &service,
-                },
-            )
-            .unwrap_or_else(|| Err(format!("{type_name} is unknown to this build")))
-            .map_err(|e| format!("topic {topic}: {e}"))?;
+            let sink = crate::ports::publish(self.node, &service, type_name)
+                .map_err(|e| format!("topic {topic}: {e}"))?;
             self.open.insert(topic.to_string(), sink);
         }
         self.open[topic]

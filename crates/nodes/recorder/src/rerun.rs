@@ -15,12 +15,11 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use pbt_ipc::lockstep::{Coordinator, Stages, EPOCH_NS};
-use pbt_ipc::{Node, NodeOptions, Subscriber};
+use pbt_ipc::{Node, NodeOptions};
 use pbt_mcap::{McapError, Recording};
-use pbt_msgs::{
-    plain_bytes, visit_type, LockstepTurn, Message, Namespace, Topic, TypeVisitor, STAGE_RECORDER,
-};
+use pbt_msgs::{visit_type, LockstepTurn, Message, Namespace, TypeVisitor, STAGE_RECORDER};
 
+use crate::ports::BytesIn;
 use crate::replay::{Sinks, NOT_REPLAYED};
 use crate::TopicFilter;
 
@@ -126,38 +125,8 @@ fn ipc(e: impl std::fmt::Display) -> RerunError {
     RerunError::Ipc(e.to_string())
 }
 
-trait Collect {
-    fn drain(&mut self, out: &mut Vec<Vec<u8>>) -> Result<(), String>;
-}
-
-struct Typed<T: Message>(Subscriber<T>);
-
-impl<T: Message> Collect for Typed<T> {
-    fn drain(&mut self, out: &mut Vec<Vec<u8>>) -> Result<(), String> {
-        while let Some(r) = self.0.next().map_err(|e| e.to_string())? {
-            out.push(plain_bytes(r.value()).unwrap_or_default().to_vec());
-        }
-        Ok(())
-    }
-}
-
-struct Open<'a> {
-    node: &'a Node,
-    service: &'a str,
-}
-
-impl TypeVisitor for Open<'_> {
-    type Output = Result<Box<dyn Collect>, String>;
-    fn visit<T: Message>(self) -> Self::Output {
-        let topic = Topic::<T>::custom(self.service).map_err(|e| e.to_string())?;
-        Ok(Box::new(Typed(
-            self.node.subscriber(&topic).map_err(|e| e.to_string())?,
-        )))
-    }
-}
-
 /// An output topic: its name, its subscriber and what the re-run published on it.
-type Output = (String, Box<dyn Collect>, Vec<Vec<u8>>);
+type Output = (String, Box<dyn BytesIn>, Vec<Vec<u8>>);
 
 struct Input {
     topic: String,
@@ -251,15 +220,7 @@ pub fn rerun(
     let mut collect: Vec<Output> = Vec::new();
     for (topic, (type_name, _)) in &recorded {
         let service = ns.resolve(topic);
-        let c = visit_type(
-            type_name,
-            Open {
-                node: &node,
-                service: &service,
-            },
-        )
-        .unwrap_or_else(|| Err(format!("{type_name} is unknown to this build")))
-        .map_err(ipc)?;
+        let c = crate::ports::subscribe(&node, &service, type_name).map_err(ipc)?;
         collect.push((topic.clone(), c, Vec::new()));
     }
     let mut coordinator = Coordinator::new(&node, &opts.participants).map_err(ipc)?;
@@ -318,7 +279,11 @@ pub fn rerun(
             Stages::Shutdown => return Err(RerunError::Interrupted(tick)),
         }
         for (_, c, got) in collect.iter_mut() {
-            c.drain(got).map_err(ipc)?;
+            c.drain(&mut |bytes, _| {
+                got.push(bytes.to_vec());
+                Ok(())
+            })
+            .map_err(ipc)?;
         }
         report.ticks += 1;
         previous = Some(time);

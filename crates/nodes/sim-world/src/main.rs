@@ -240,7 +240,8 @@ fn run(args: Args) -> Result<()> {
         let stopped = world.stopped();
         // Unstepped (a lockstep run waiting for its participants): the first reading again,
         // so that the noise generator is drawn from the same number of times in every run.
-        if slots == 0 && !at_rest.is_empty() {
+        let again = slots == 0 && !at_rest.is_empty();
+        if again {
             for s in &at_rest {
                 link.send_state(s)?;
             }
@@ -278,6 +279,11 @@ fn run(args: Args) -> Result<()> {
             }
             Touched::Piece(p) => format!("{} ↔ {p}", c.piece),
         };
+        if again {
+            // Nothing changed: the topics keep their last sample (a lockstep recorder would
+            // otherwise take a thousand copies a second of the wait).
+            return Ok(());
+        }
         let contacts = world.contacts();
         whole.publish_with(|w| {
             *w = WorldState {
