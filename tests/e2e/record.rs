@@ -127,6 +127,8 @@ fn a_launch_records_every_topic_into_mcap_that_the_official_reader_reads_and_a_r
     pbt_test_support::term(side_rec.id());
     assert!(side_rec.wait().unwrap().success());
     let (code, out) = l.finish();
+    // What follows (recorders, a flat-out replay) loads the machine like a launch.
+    let _slot = pbt_test_support::load_slot(false);
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("task: 1/1 steps"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
@@ -318,6 +320,8 @@ fn a_lockstep_recording_re_runs_kinematics_and_dynamics_bit_for_bit_and_another_
         ],
     );
     let (code, out) = l.finish();
+    // The re-runs go flat out, as the lockstep launch did: alone too.
+    let _slot = pbt_test_support::load_slot(true);
     assert_eq!(code, 0, "{out}");
     let table = recorder_table(&out);
     let lost: u64 = table.values().map(|t| t.1 + t.2).sum();

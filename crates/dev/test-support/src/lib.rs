@@ -7,7 +7,9 @@
 pub mod pinocchio;
 pub mod process;
 
-pub use process::{alive, bin_dir, kill9, namespace, shm_files, term, Launcher};
+pub use process::{
+    alive, bin_dir, kill9, load_slot, namespace, shm_files, term, Launcher, LoadSlot,
+};
 
 use std::path::PathBuf;
 use std::time::Duration;

@@ -80,6 +80,15 @@ impl Drop for Slot {
     }
 }
 
+/// A launch slot held by work that loads the machine like a launch without being one (a
+/// flat-out replay, a lockstep re-run): tests that run alone wait until it is released.
+pub struct LoadSlot(#[allow(dead_code)] Slot);
+
+/// Takes one launch slot (`alone`: every slot) until the returned guard is dropped.
+pub fn load_slot(alone: bool) -> LoadSlot {
+    LoadSlot(Slot::take(if alone { usize::MAX } else { 1 }))
+}
+
 /// A `pbt launch` whose stdout lines arrive on a channel.
 pub struct Launcher {
     /// The process.
