@@ -132,7 +132,7 @@ fn main() -> Result<()> {
         opts.filter = TopicFilter::default();
         opts.duration = Some(Duration::from_secs_f64(args.duration));
         opts.compression = c;
-        opts.rt_priority = Some(args.rt_priority);
+        opts.rt_priority = args.rt_priority;
         opts.node_name = format!("bench-{name}");
         let cpu0 = cpu_seconds();
         let r = record(&ns, &opts, &mut |_| {})?;

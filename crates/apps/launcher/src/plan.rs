@@ -16,8 +16,9 @@ pub fn plugin_path(bin_dir: &Path, plugin: &str) -> PathBuf {
     }
 }
 
-/// The cargo packages a launch of `spec` runs: every process kind's program and the plugins the
-/// modules name (plugins given as paths are the user's to build). `pbt launch` under `cargo run`
+/// The cargo packages a launch of `spec` runs: every process kind's program, the IPC recorder
+/// (`--record-ipc`), and the plugins the modules name (plugins given as paths are the user's to
+/// build). `pbt launch` under `cargo run`
 /// builds these.
 pub fn required_packages(spec: &ArmSpec) -> Vec<String> {
     let mut pkgs: Vec<String> = ProcessKind::ALL

@@ -106,15 +106,14 @@ pub fn pubsub_topics(ns: &Namespace) -> Result<Vec<(String, String, String)>, In
     Ok(out)
 }
 
-/// A token that changes when a service of the arm is created or removed: the modification
-/// time of the directory holding the services' static configs (one `stat`). A recorder lists
-/// the services again ([`pubsub_topics`], which reads every service and checks its nodes) only
-/// when it changed. `None` while the directory does not exist.
-pub fn services_stamp(ns: &Namespace) -> Result<Option<std::time::SystemTime>, IntrospectError> {
+/// The folder of the arm's service configs: its modification time changes when a service is
+/// created or removed (one `stat`), so a recorder lists the services again ([`pubsub_topics`],
+/// which reads every service and checks its nodes) only then.
+pub fn services_dir(ns: &Namespace) -> Result<std::path::PathBuf, IntrospectError> {
     let config = domain_config(ns)?;
-    let dir = config.global.service_dir();
-    let dir = std::path::PathBuf::from(dir.to_string());
-    Ok(std::fs::metadata(dir).and_then(|m| m.modified()).ok())
+    Ok(std::path::PathBuf::from(
+        config.global.service_dir().to_string(),
+    ))
 }
 
 /// Lists the services of an arm with their types and port counts.

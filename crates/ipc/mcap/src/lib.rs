@@ -269,8 +269,8 @@ impl McapWriter {
                 why: format!("{} bytes for a message of {size:?} bytes", bytes.len()),
             });
         }
-        let word = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap_or_default());
-        self.put(channel, bytes, word(0), word(8), log_time_ns)
+        let h = pbt_msgs::Header::from_bytes(bytes).unwrap_or_default();
+        self.put(channel, bytes, h.sequence, h.stamp_ns, log_time_ns)
     }
 
     fn put(

@@ -272,6 +272,90 @@ mod tests {
         assert_eq!(visit_type("pbt::Nothing.v1", Fields), None);
     }
 
+    /// Size of `T` minus what its fields cover: its padding.
+    macro_rules! padding {
+        ($t:ty { $($f:ident),* }) => {
+            size_of::<$t>() - (0usize $( + size_of_val(&<$t>::default().$f) )*)
+        };
+    }
+
+    #[test]
+    fn the_structs_inside_messages_have_no_padding_either() {
+        // `plain_bytes` reads every byte of a message: the nested structs must have none
+        // uninitialised.
+        assert_eq!(padding!(Header { sequence, stamp_ns }), 0);
+        assert_eq!(
+            padding!(Pose {
+                position_m,
+                orientation_xyzw
+            }),
+            0
+        );
+        assert_eq!(
+            padding!(MotorState {
+                position_rad,
+                velocity_rad_s,
+                current_a,
+                temperature_c,
+                fault_flags,
+                pad0
+            }),
+            0
+        );
+        assert_eq!(
+            padding!(ContactReport {
+                depth_m,
+                point_m,
+                pair
+            }),
+            0
+        );
+        assert_eq!(
+            padding!(ObjectPose {
+                center_m,
+                offset_m,
+                half_height_m,
+                held,
+                pad0,
+                name
+            }),
+            0
+        );
+        assert_eq!(size_of::<FixedStr<56>>(), 56);
+        // And no message holds another struct than these (or a message, checked above).
+        let known = [
+            "Header",
+            "Pose",
+            "MotorState",
+            "ContactReport",
+            "ObjectPose",
+            "FixedStr",
+            "TrajectorySegment",
+        ];
+        for l in LAYOUTS {
+            let (fields, _, _) = visit_type(l.type_name, Fields).unwrap();
+            for f in fields {
+                let named: Vec<&str> = f
+                    .ty
+                    .split(|c: char| !c.is_alphanumeric() && c != '_')
+                    .filter(|w| w.chars().next().is_some_and(char::is_uppercase))
+                    .filter(|w| {
+                        !w.starts_with("MAX_") && !w.chars().all(|c| c.is_uppercase() || c == '_')
+                    })
+                    .collect();
+                for n in named {
+                    assert!(
+                        known.contains(&n),
+                        "{}: field {} of type {}",
+                        l.type_name,
+                        f.name,
+                        f.ty
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn layouts_and_names_are_consistent() {
         check_layouts().unwrap();

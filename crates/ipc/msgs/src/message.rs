@@ -18,6 +18,18 @@ pub struct Header {
     pub stamp_ns: u64,
 }
 
+impl Header {
+    /// The header at the start of a message's bytes ([`plain_bytes`]): sequence, then stamp,
+    /// little-endian; `None` for fewer than 16 bytes.
+    pub fn from_bytes(bytes: &[u8]) -> Option<Header> {
+        let word = |at: usize| Some(u64::from_le_bytes(bytes.get(at..at + 8)?.try_into().ok()?));
+        Some(Header {
+            sequence: word(0)?,
+            stamp_ns: word(8)?,
+        })
+    }
+}
+
 pub use pbt_model::monotonic_ns;
 
 /// iceoryx2's own reading of `CLOCK_MONOTONIC` (tests compare it with [`monotonic_ns`]).

@@ -786,25 +786,11 @@ fn handover_at(p: &ModuleParams, phi: f64, theta: f64, mode: Mode) -> HandOver {
 
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 
-/// `hash` continued over every field of a published state, floats by their bits (so that
-/// −0.0 and 0.0 differ), without allocating: the driver's loop calls it every cycle.
+/// `hash` continued over a published state's bytes (`pbt_msgs::plain_bytes`: every field,
+/// floats by their bits, so −0.0 and 0.0 differ), without allocating: the driver's loop calls
+/// it every cycle.
 fn fold_state(hash: u64, s: &ModuleState) -> u64 {
-    let mut h = fnv1a(hash, &s.header.sequence.to_le_bytes());
-    h = fnv1a(h, &s.header.stamp_ns.to_le_bytes());
-    h = fnv1a(h, &s.module.to_le_bytes());
-    h = fnv1a(h, &[s.n_motors, s.mode, s.clutch]);
-    for v in [s.phi_rad, s.theta_rad, s.phi_rate_rad_s, s.theta_rate_rad_s] {
-        h = fnv1a(h, &v.to_bits().to_le_bytes());
-    }
-    for m in &s.motors {
-        h = fnv1a(h, &m.position_rad.to_bits().to_le_bytes());
-        h = fnv1a(h, &m.velocity_rad_s.to_bits().to_le_bytes());
-        h = fnv1a(h, &m.current_a.to_bits().to_le_bytes());
-        h = fnv1a(h, &m.temperature_c.to_bits().to_le_bytes());
-        h = fnv1a(h, &m.fault_flags.to_le_bytes());
-    }
-    h = fnv1a(h, &s.fault_flags.to_le_bytes());
-    fnv1a(h, &s.fault_text.bytes)
+    fnv1a(hash, pbt_msgs::plain_bytes(s).unwrap_or_default())
 }
 
 /// 64-bit FNV-1a of `bytes`, continuing from `hash`.

@@ -120,7 +120,7 @@ pub fn record(args: &RecordArgs, out: &mut dyn Write) -> anyhow::Result<ExitCode
     opts.filter = TopicFilter::new(&args.topics, &args.exclude)?;
     opts.duration = args.duration;
     opts.lockstep = args.lockstep;
-    opts.rt_priority = Some(args.rt_priority);
+    opts.rt_priority = args.rt_priority;
     opts.compression = match args.compression {
         CompressionArg::Zstd => pbt_mcap::Compression::Zstd,
         CompressionArg::Lz4 => pbt_mcap::Compression::Lz4,

@@ -42,45 +42,34 @@ impl<T: Message> BytesOut for Out<T> {
     }
 }
 
-struct Open<'a> {
-    node: &'a Node,
-    service: &'a str,
-    publish: bool,
-}
+struct OpenIn<'a>(&'a Node, &'a str);
 
-enum Port {
-    In(Box<dyn BytesIn>),
-    Out(Box<dyn BytesOut>),
-}
-
-impl TypeVisitor for Open<'_> {
-    type Output = Result<Port, String>;
+impl TypeVisitor for OpenIn<'_> {
+    type Output = Result<Box<dyn BytesIn>, String>;
     fn visit<T: Message>(self) -> Self::Output {
-        let topic = Topic::<T>::custom(self.service).map_err(|e| e.to_string())?;
-        Ok(if self.publish {
-            Port::Out(Box::new(Out(self
-                .node
-                .publisher(&topic)
-                .map_err(|e| e.to_string())?)))
-        } else {
-            Port::In(Box::new(In(self
-                .node
-                .subscriber(&topic)
-                .map_err(|e| e.to_string())?)))
-        })
+        let topic = Topic::<T>::custom(self.1).map_err(|e| e.to_string())?;
+        Ok(Box::new(In(self
+            .0
+            .subscriber(&topic)
+            .map_err(|e| e.to_string())?)))
     }
 }
 
-fn open(node: &Node, service: &str, type_name: &str, publish: bool) -> Result<Port, String> {
-    visit_type(
-        type_name,
-        Open {
-            node,
-            service,
-            publish,
-        },
-    )
-    .unwrap_or_else(|| Err(format!("{type_name} is unknown to this build")))
+struct OpenOut<'a>(&'a Node, &'a str);
+
+impl TypeVisitor for OpenOut<'_> {
+    type Output = Result<Box<dyn BytesOut>, String>;
+    fn visit<T: Message>(self) -> Self::Output {
+        let topic = Topic::<T>::custom(self.1).map_err(|e| e.to_string())?;
+        Ok(Box::new(Out(self
+            .0
+            .publisher(&topic)
+            .map_err(|e| e.to_string())?)))
+    }
+}
+
+fn unknown(type_name: &str) -> String {
+    format!("{type_name} is unknown to this build")
 }
 
 /// A subscriber of `service` carrying the message type named `type_name`.
@@ -89,10 +78,7 @@ pub(crate) fn subscribe(
     service: &str,
     type_name: &str,
 ) -> Result<Box<dyn BytesIn>, String> {
-    match open(node, service, type_name, false)? {
-        Port::In(p) => Ok(p),
-        Port::Out(_) => unreachable!("asked for a subscriber"),
-    }
+    visit_type(type_name, OpenIn(node, service)).unwrap_or_else(|| Err(unknown(type_name)))
 }
 
 /// A publisher of `service` carrying the message type named `type_name`.
@@ -101,8 +87,5 @@ pub(crate) fn publish(
     service: &str,
     type_name: &str,
 ) -> Result<Box<dyn BytesOut>, String> {
-    match open(node, service, type_name, true)? {
-        Port::Out(p) => Ok(p),
-        Port::In(_) => unreachable!("asked for a publisher"),
-    }
+    visit_type(type_name, OpenOut(node, service)).unwrap_or_else(|| Err(unknown(type_name)))
 }

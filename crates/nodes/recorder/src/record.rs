@@ -46,8 +46,8 @@ pub struct RecordOptions {
     pub compression: pbt_mcap::Compression,
     /// `SCHED_FIFO` priority for the polling thread (not the writer's): beside a launch's
     /// busy processes on 2 cores, the recorder at normal priority got a third of its polls.
-    /// By default, this is `None`.
-    pub rt_priority: Option<u8>,
+    /// 0: none. By default, this is 0.
+    pub rt_priority: u8,
 }
 
 impl RecordOptions {
@@ -62,7 +62,7 @@ impl RecordOptions {
             queue: 1 << 16,
             node_name: "recorder".into(),
             lockstep: false,
-            rt_priority: None,
+            rt_priority: 0,
             upfront: Vec::new(),
             compression: pbt_mcap::Compression::Zstd,
         }
@@ -274,11 +274,16 @@ impl Scanner {
         every: Duration,
         found: &std::sync::mpsc::Sender<(String, String, String)>,
     ) {
-        let mut seen = pbt_ipc::introspect::services_stamp(&self.ns).ok().flatten();
+        let dir = pbt_ipc::introspect::services_dir(&self.ns).ok();
+        let stamp = || {
+            let m = std::fs::metadata(dir.as_ref()?).ok()?;
+            m.modified().ok()
+        };
+        let mut seen = stamp();
         let mut last = Instant::now();
         while !stop.load(std::sync::atomic::Ordering::Relaxed) {
             std::thread::sleep(Duration::from_millis(20));
-            let stamp = pbt_ipc::introspect::services_stamp(&self.ns).ok().flatten();
+            let stamp = stamp();
             if stamp == seen && last.elapsed() < every {
                 continue;
             }
@@ -407,7 +412,8 @@ pub fn record(
     if opts.lockstep {
         node.set_lockstep(pbt_msgs::STAGE_RECORDER);
     }
-    if let Some(p) = opts.rt_priority.filter(|&p| p > 0) {
+    if opts.rt_priority > 0 {
+        let p = opts.rt_priority;
         match pbt_ipc::realtime::try_fifo(i32::from(p)) {
             Ok(()) => notice(&format!("polling under SCHED_FIFO priority {p}")),
             Err(e) => notice(&format!("SCHED_FIFO refused ({e}); polling without")),

@@ -155,6 +155,10 @@ pub fn replay(
                 continue;
             }
             span = (span.0.min(s.log_time_ns), span.1.max(s.log_time_ns));
+            if opts.rate == Rate::Max && node.shutdown_requested() {
+                report.interrupted = true;
+                break 'passes;
+            }
             if let Rate::Times(rate) = opts.rate {
                 let first = *t0.get_or_insert(s.log_time_ns);
                 let due = Duration::from_secs_f64(

@@ -290,10 +290,7 @@ pub fn rerun(
     }
     for (topic, _, got) in &collect {
         let (type_name, want) = &recorded[topic];
-        let seq = |b: &[u8]| {
-            b.get(..8)
-                .map_or(0, |s| u64::from_le_bytes(s.try_into().unwrap_or_default()))
-        };
+        let seq = |b: &[u8]| pbt_msgs::Header::from_bytes(b).map_or(0, |h| h.sequence);
         let by_seq: BTreeMap<u64, &Vec<u8>> = got.iter().map(|b| (seq(b), b)).collect();
         let mut m = TopicMatch {
             topic: topic.clone(),
