@@ -133,6 +133,8 @@ fn main() -> Result<()> {
         opts.duration = Some(Duration::from_secs_f64(args.duration));
         opts.compression = c;
         opts.rt_priority = args.rt_priority;
+        // As measured for the README: every millisecond.
+        opts.poll = Duration::from_millis(1);
         opts.node_name = format!("bench-{name}");
         let cpu0 = cpu_seconds();
         let r = record(&ns, &opts, &mut |_| {})?;

@@ -260,14 +260,10 @@ pub(crate) fn process_specs(
             });
         }
         let mut args = base.clone();
+        // At normal priority: under SCHED_FIFO its polls in a debug build took the CPU the
+        // kinematics, dynamics and planner of every launch on the machine needed (a CI run:
+        // kinematics 4054 cycles in 19.7 s). Its losses, if any, are counted.
         args.extend(["--output".to_string(), path.display().to_string()]);
-        // Polling 1 kHz topics beside the arm: below the world and the drivers.
-        if cfg.rt_priority > 20 {
-            args.extend([
-                "--rt-priority".to_string(),
-                (cfg.rt_priority - 20).to_string(),
-            ]);
-        }
         // First, so that it records every process from its start.
         out.insert(
             0,

@@ -4,8 +4,9 @@ use crate::process;
 use crate::{namespace_files, ProcessSummary, Summary};
 use std::time::{Duration, Instant};
 
-/// How long the logger may take to finish its recording after SIGTERM (8 modules with every
-/// topic in a debug build took 14.7 s to write the backlog and the footer).
+/// How long the logger (and the IPC recorder) may take to finish its recording after SIGTERM
+/// (8 modules with every topic in a debug build took the logger 14.7 s to write the backlog
+/// and the footer).
 pub const LOGGER_GRACE: Duration = Duration::from_secs(60);
 
 impl crate::Launch {
@@ -21,10 +22,11 @@ impl crate::Launch {
             };
             process::signal(&child, libc::SIGTERM);
             let t0 = Instant::now();
-            let grace = if self.procs[i]
-                .spec
-                .program
-                .ends_with(crate::ProcessKind::Logger.program())
+            let program = &self.procs[i].spec.program;
+            // Both recorders finish their files after SIGTERM (the IPC recorder, SIGKILLed
+            // after the default 2 s on a loaded machine, left its file without a summary).
+            let grace = if program.ends_with(crate::ProcessKind::Logger.program())
+                || program.ends_with("pbt-recorder")
             {
                 grace.max(LOGGER_GRACE)
             } else {

@@ -34,6 +34,9 @@ pub struct RecordArgs {
     /// participant named `recorder`; `pbt launch --lockstep --record-ipc` does this).
     #[arg(long)]
     pub lockstep: bool,
+    /// Drain every subscriber this often [ms] (the buffers hold 32 samples).
+    #[arg(long, default_value_t = 5)]
+    pub poll_ms: u64,
     /// Chunk compression.
     #[arg(long, value_enum, default_value = "zstd")]
     pub compression: CompressionArg,
@@ -121,6 +124,7 @@ pub fn record(args: &RecordArgs, out: &mut dyn Write) -> anyhow::Result<ExitCode
     opts.duration = args.duration;
     opts.lockstep = args.lockstep;
     opts.rt_priority = args.rt_priority;
+    opts.poll = Duration::from_millis(args.poll_ms.clamp(1, 30));
     opts.compression = match args.compression {
         CompressionArg::Zstd => pbt_mcap::Compression::Zstd,
         CompressionArg::Lz4 => pbt_mcap::Compression::Lz4,

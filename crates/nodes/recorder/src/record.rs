@@ -25,8 +25,9 @@ pub struct RecordOptions {
     /// New topics (a process started later) are looked for when a service appears, and at the
     /// latest this often. By default, this is 5 s.
     pub rescan: Duration,
-    /// How often every subscriber is drained. By default, this is 1 ms: the subscribers' buffers
-    /// (32 samples, `pbt_msgs::qos`) hold 32 ms of a 1 kHz topic.
+    /// How often every subscriber is drained. By default, this is 5 ms: the subscribers'
+    /// buffers (32 samples, `pbt_msgs::qos`) hold 32 ms of a 1 kHz topic, and a poll's cost
+    /// per topic is paid 5 times less often than at 1 ms.
     pub poll: Duration,
     /// Samples that may wait for the file writer (a thread of its own, so that compressing a
     /// chunk never stalls the subscribers). By default, this is 65 536.
@@ -58,7 +59,7 @@ impl RecordOptions {
             filter: TopicFilter::default(),
             duration: None,
             rescan: Duration::from_secs(5),
-            poll: Duration::from_millis(1),
+            poll: Duration::from_millis(5),
             queue: 1 << 16,
             node_name: "recorder".into(),
             lockstep: false,
