@@ -112,12 +112,13 @@ fn a_task_among_a_scenes_obstacles_reaches_an_object_by_name() {
     assert!(goal_err <= 20.0, "goal error {goal_err} mrad: {out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
     // The recording shows the obstacles and where the planned paths switch modes.
-    let check = std::process::Command::new(pbt_test_support::python())
-        .arg(root().join("tests/e2e/check_scene_rrd.py"))
-        .arg(&rrd)
-        .arg("table,front wall,block,post,shelf")
-        .output()
-        .expect("python3 with rerun-sdk");
+    let check = pbt_test_support::output_in_slot(
+        std::process::Command::new(pbt_test_support::python())
+            .arg(root().join("tests/e2e/check_scene_rrd.py"))
+            .arg(&rrd)
+            .arg("table,front wall,block,post,shelf"),
+    )
+    .expect("python3 with rerun-sdk");
     let said = String::from_utf8_lossy(&check.stdout);
     assert!(
         check.status.success(),
@@ -365,12 +366,13 @@ fn launch_records_an_rrd_that_rerun_reads_back() {
         out.contains(&format!("recording: {}", rrd.display())),
         "{out}"
     );
-    let check = std::process::Command::new(pbt_test_support::python())
-        .arg(root().join("tests/e2e/check_launch_rrd.py"))
-        .arg(&rrd)
-        .arg("2")
-        .output()
-        .expect("python3 with rerun-sdk (run the tests with tools/test, which provisions it)");
+    let check = pbt_test_support::output_in_slot(
+        std::process::Command::new(pbt_test_support::python())
+            .arg(root().join("tests/e2e/check_launch_rrd.py"))
+            .arg(&rrd)
+            .arg("2"),
+    )
+    .expect("python3 with rerun-sdk (run the tests with tools/test, which provisions it)");
     assert!(
         check.status.success(),
         "{}{}",
@@ -746,12 +748,13 @@ fn check_object_in_recording(
         "tolerance_m": 0.005,
     });
     std::fs::write(&expect, text.to_string()).unwrap();
-    let check = std::process::Command::new(pbt_test_support::python())
-        .arg(root().join("crates/nodes/logger/tests/check_world_rrd.py"))
-        .arg(rrd)
-        .arg(&expect)
-        .output()
-        .expect("python3 with rerun-sdk");
+    let check = pbt_test_support::output_in_slot(
+        std::process::Command::new(pbt_test_support::python())
+            .arg(root().join("crates/nodes/logger/tests/check_world_rrd.py"))
+            .arg(rrd)
+            .arg(&expect),
+    )
+    .expect("python3 with rerun-sdk");
     assert!(
         check.status.success(),
         "{}{}",

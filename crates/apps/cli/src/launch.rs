@@ -256,11 +256,12 @@ fn print_summary(
     println!("  restarts {restarts}, missed deadlines {missed}");
     if let Some(t) = task {
         println!(
-            "  task: {}/{} steps, max tracking error {:.3} mrad, max goal error {:.3} mrad{}",
+            "  task: {}/{} steps, max tracking error {:.3} mrad, max goal error {:.3} mrad, clock held {:.2} s for lag{}",
             t.completed,
             t.total,
             t.max_tracking_error * 1e3,
             t.max_goal_error * 1e3,
+            t.lag_hold_s,
             t.failure
                 .as_ref()
                 .map(|f| format!(", FAILED: {f}"))

@@ -133,6 +133,10 @@ pub struct LaunchConfig {
     /// Time the arm has after a trajectory ends to come within the goal tolerance before the
     /// step fails `[s]`. By default, 3 s.
     pub settle_timeout_s: f64,
+    /// Most a measured joint may trail the executor's setpoint `[rad]`: past half of it the
+    /// trajectory's clock slows, at it the clock stops until the arm caught up (and the step
+    /// fails when the arm does not for `settle_timeout_s`). By default, 0.03 rad.
+    pub max_lag_rad: f64,
     /// The task `pbt launch` runs without `--task` (a task file, relative to the arm config's
     /// directory). By default, the built-in demonstration ([`crate::task::Task::demo`]).
     pub task: Option<PathBuf>,
@@ -166,6 +170,7 @@ impl Default for LaunchConfig {
             connect_url: None,
             goal_tolerance_rad: 0.02,
             settle_timeout_s: 3.0,
+            max_lag_rad: 0.03,
             task: None,
             lockstep: false,
         }
@@ -221,6 +226,12 @@ impl LaunchConfig {
                 ),
             ));
         }
+        if !(c.max_lag_rad.is_finite() && c.max_lag_rad > 0.0) {
+            return Err(bad(
+                "max_lag_rad",
+                format!("must be a positive angle [rad], got {}", c.max_lag_rad),
+            ));
+        }
         if c.rerun == RerunSink::Connect && c.connect_url.is_none() {
             return Err(bad(
                 "connect_url",
@@ -267,6 +278,7 @@ mod tests {
             "ready_timeout_s = inf",
             "settle_timeout_s = -1.0",
             "goal_tolerance_rad = 0.0",
+            "max_lag_rad = -0.1",
         ] {
             let text = format!("units = []\n[launch]\n{bad}\n");
             let e = LaunchConfig::parse(&text, Path::new("a.toml"))

@@ -236,6 +236,8 @@ pub(crate) fn process_specs(
                     cfg.goal_tolerance_rad.to_string(),
                     "--settle-timeout-s".to_string(),
                     cfg.settle_timeout_s.to_string(),
+                    "--max-lag-rad".to_string(),
+                    cfg.max_lag_rad.to_string(),
                 ]);
                 if let Some(scene) = &spec.scene {
                     args.extend(["--scene".to_string(), scene.clone()]);

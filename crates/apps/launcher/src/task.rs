@@ -297,6 +297,8 @@ pub struct TaskReport {
     pub total: usize,
     /// Largest tracking error reported by the executor `[rad]`.
     pub max_tracking_error: f64,
+    /// How long the executor held the trajectories' clocks while the arm lagged behind `[s]`.
+    pub lag_hold_s: f64,
     /// Largest distance of the measured state from a step's goal when the step was counted
     /// done `[rad]` (each is within the launch's `goal_tolerance_rad`).
     pub max_goal_error: f64,
@@ -392,6 +394,7 @@ impl TaskRunner {
                 completed: 0,
                 total,
                 max_tracking_error: 0.0,
+                lag_hold_s: 0.0,
                 max_goal_error: 0.0,
                 failure: None,
             },
@@ -478,6 +481,9 @@ impl TaskRunner {
                     }
                     if let Some(v) = number_after("goal err ") {
                         self.report.max_goal_error = self.report.max_goal_error.max(v * 1e-3);
+                    }
+                    if let Some(v) = number_after("clock held ") {
+                        self.report.lag_hold_s += v * 1e-3;
                     }
                     done_id = Some((ev.value as u64, Ok(())));
                 }

@@ -89,6 +89,13 @@ pub fn load_slot(alone: bool) -> LoadSlot {
     LoadSlot(Slot::take(if alone { usize::MAX } else { 1 }))
 }
 
+/// Runs `cmd` to its end in a [`load_slot`]: a check after a launch (a rerun SDK reading a
+/// recording takes a core for seconds) must not run beside a launch that runs alone.
+pub fn output_in_slot(cmd: &mut Command) -> std::io::Result<std::process::Output> {
+    let _slot = load_slot(false);
+    cmd.output()
+}
+
 /// A `pbt launch` whose stdout lines arrive on a channel.
 pub struct Launcher {
     /// The process.

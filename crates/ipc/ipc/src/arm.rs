@@ -29,6 +29,8 @@ pub struct ArmState {
     pub host_q: Vec<f64>,
     /// Host-arm joint velocities.
     pub host_qd: Vec<f64>,
+    /// When the host driver's newest state was taken (its header stamp) `[ns]`; 0 before one.
+    pub host_stamp_ns: u64,
 }
 
 impl ArmState {
@@ -38,6 +40,7 @@ impl ArmState {
             modules: vec![None; spec.n_units()],
             host_q: spec.q0[..spec.host_dof()].to_vec(),
             host_qd: vec![0.0; spec.host_dof()],
+            host_stamp_ns: 0,
         }
     }
 
@@ -49,6 +52,7 @@ impl ArmState {
         for (o, v) in self.host_qd.iter_mut().zip(s.qd()) {
             *o = *v;
         }
+        self.host_stamp_ns = s.header.stamp_ns;
     }
 
     /// Reads the newest host state from `sub`, when the arm has a host.

@@ -33,15 +33,21 @@ struct Args {
     /// How long a clutch may take before the trajectory is aborted [s].
     #[arg(long, default_value_t = 3.0)]
     clutch_timeout_s: f64,
-    /// Module silence after which execution pauses [ms].
+    /// Module (or host driver) silence after which execution pauses [ms].
     #[arg(long, default_value_t = 50)]
     stale_ms: u64,
     /// A trajectory is done only when every measured joint is this close to its end [rad].
     #[arg(long, default_value_t = 0.02)]
     goal_tolerance_rad: f64,
-    /// Time the arm has after a trajectory's end to come within the tolerance [s].
+    /// Time the arm has after a trajectory's end to come within the tolerance [s]; also how
+    /// long the clock may nearly stand for lag before the trajectory fails.
     #[arg(long, default_value_t = 3.0)]
     settle_timeout_s: f64,
+    /// Most a measured joint may trail its setpoint [rad]: beyond half of it the trajectory's
+    /// clock slows, at it the clock stops, so that a starved driver or a slow joint delays the
+    /// motion instead of letting the arm cut across the planned path.
+    #[arg(long, default_value_t = 0.03)]
+    max_lag_rad: f64,
     /// Plan around this scene (a reference name or a scene file). By default the arm config's
     /// `scene`; none: free space.
     #[arg(long)]
@@ -106,6 +112,17 @@ struct Active {
     max_error: f64,
     /// Time spent at the end waiting for the measured state to reach the goal [ns].
     settle_ns: u64,
+    /// How long the clock has run at under a tenth of its speed for lag without a break [ns].
+    lag_hold_ns: u64,
+    /// How far the clock fell behind the wall clock for lag in all [ns].
+    lag_total_ns: u64,
+}
+
+/// The trajectory clock's speed for a measured lag `err` (the largest joint's distance from its
+/// setpoint): the planned speed up to half of `max_lag`, slowing linearly to a stop at
+/// `max_lag`, so that the setpoint never leads the arm by more than `max_lag` and one cycle.
+fn lag_rate(err: f64, max_lag: f64) -> f64 {
+    (2.0 * (max_lag - err) / max_lag.max(1e-9)).clamp(0.0, 1.0)
 }
 
 /// The segment's quintics (one evaluation for the executor and the logger).
@@ -221,7 +238,8 @@ fn run(args: Args) -> Result<()> {
         let all_fresh = arm_state
             .modules
             .iter()
-            .all(|m| m.is_some_and(|s| now.saturating_sub(s.header.stamp_ns) < stale_ns));
+            .all(|m| m.is_some_and(|s| now.saturating_sub(s.header.stamp_ns) < stale_ns))
+            && (host_state.is_none() || now.saturating_sub(arm_state.host_stamp_ns) < stale_ns);
         // A module holding by itself (e-stop, latched fault) pauses the trajectory: after the
         // reset it goes on from where it paused, next to where the arm held.
         let none_holding = arm_state
@@ -247,7 +265,7 @@ fn run(args: Args) -> Result<()> {
                     event(CODE_TRAJECTORY_FAILED, old.id, &format!("trajectory {} preempted", old.id));
                 }
                 event(CODE_TRAJECTORY_STARTED, seg.trajectory_id, &format!("trajectory {} started", seg.trajectory_id));
-                active = Some(Active { id: seg.trajectory_id, segments: segs, index: 0, t_ns: 0, clutch_wait_ns: 0, max_error: 0.0, settle_ns: 0 });
+                active = Some(Active { id: seg.trajectory_id, segments: segs, index: 0, t_ns: 0, clutch_wait_ns: 0, max_error: 0.0, settle_ns: 0, lag_hold_ns: 0, lag_total_ns: 0 });
             }
         }
         let Some(js) = measured else {
@@ -285,9 +303,17 @@ fn run(args: Args) -> Result<()> {
             let seg = a.segments[a.index];
             let seg_modes = ModeString::from_bits(seg.modes, n_units).unwrap_or(modes_meas);
             let (q, qd, _) = motion(&seg).eval(a.t_ns as f64 * 1e-9);
-            let err = q.iter().zip(&q_meas).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let (lag_joint, err) = q
+                .iter()
+                .zip(&q_meas)
+                .map(|(a, b)| (a - b).abs())
+                .enumerate()
+                .fold((0, 0.0), |b, x| if x.1 > b.1 { x } else { b });
             a.max_error = a.max_error.max(err);
             let switching = seg_modes != modes_meas;
+            // The clock's speed (1: the planned timing): the setpoint's velocity is scaled with
+            // it, so that a held clock commands a standing setpoint, not one that runs on.
+            let mut rate = 1.0;
             if switching {
                 a.clutch_wait_ns += period_ns;
                 if a.clutch_wait_ns as f64 * 1e-9 > args.clutch_timeout_s {
@@ -297,8 +323,27 @@ fn run(args: Args) -> Result<()> {
                     )));
                 }
             } else if all_fresh && none_holding && a.t_ns < seg.duration_ns {
-                a.t_ns += period_ns;
+                rate = lag_rate(err, args.max_lag_rad);
+                let step = (rate * period_ns as f64).round() as u64;
+                a.t_ns += step;
+                a.lag_total_ns += period_ns - step;
+                // Nearly stopped: an arm that no longer follows brings the clock asymptotically to
+                // a stop, never quite to zero.
+                if rate >= 0.1 {
+                    a.lag_hold_ns = 0;
+                } else {
+                    a.lag_hold_ns += period_ns;
+                    if a.lag_hold_ns as f64 * 1e-9 > args.settle_timeout_s {
+                        finished = Some(Err(format!(
+                            "trajectory {}: the arm stopped following: joint {lag_joint} {err:.4} rad behind its setpoint for {:.1} s (lag bound {} rad)",
+                            a.id, args.settle_timeout_s, args.max_lag_rad
+                        )));
+                    }
+                }
+            } else if a.t_ns < seg.duration_ns {
+                rate = 0.0;
             }
+            let qd: Vec<f64> = qd.iter().map(|v| v * rate).collect();
             let last = a.index + 1 == a.segments.len();
             if a.t_ns >= seg.duration_ns && !switching && !last {
                 a.index += 1;
@@ -333,7 +378,13 @@ fn run(args: Args) -> Result<()> {
                     let n = usize::from(last.n_joints).min(MAX_JOINTS);
                     let modes = ModeString::from_bits(last.modes, n_units).unwrap_or(modes_meas);
                     hold = Some((last.q_end[..n].to_vec(), modes));
-                    let text = format!("done {}: max err {:.2} goal err {:.2} mrad", a.id, err * 1e3, goal_err * 1e3);
+                    let text = format!(
+                        "done {}: max err {:.2} goal err {:.2} mrad, clock held {:.0} ms for lag",
+                        a.id,
+                        err * 1e3,
+                        goal_err * 1e3,
+                        a.lag_total_ns as f64 * 1e-6
+                    );
                     event(CODE_TRAJECTORY_DONE, a.id, &text);
                 }
             }

@@ -1,7 +1,7 @@
 //! The executor as a real process against a module simulated in the test (its states published
 //! on real shared memory): a trajectory counts as done only when the measured state reaches the
-//! goal, fails with the reason when it does not, and its clock stops while a module holds by
-//! itself (e-stop).
+//! goal, fails with the reason when it does not, its clock stops while a module holds by itself
+//! (e-stop), and waits for a module that lags behind.
 
 use pbt_ipc::{Node, Publisher, Subscriber};
 use pbt_msgs::{
@@ -178,8 +178,10 @@ fn a_move_that_does_not_arrive_fails_with_the_reason() {
     let rig = Rig::start("exec-stuck", 0.5);
     rig.wait_for_planner();
     rig.send_move(8, 0.5, 0.8);
-    // The module is stuck at 0.5: the trajectory's time runs out, the goal is 0.3 rad away.
-    let (e, _) = rig.run(8, WATCHDOG, 0, |_| 0.5);
+    // The module follows but sticks at 0.775, inside the lag bound (0.03 rad; the clock slows but
+    // runs) of the end: the trajectory's time runs out, and the goal is 0.025 rad away (tolerance
+    // 0.02).
+    let (e, _) = rig.run(8, WATCHDOG, 0, |c| c.unwrap_or(0.5).min(0.775));
     let e = e.expect("an outcome");
     assert_eq!(e.code, CODE_TRAJECTORY_FAILED, "{}", e.text.as_str());
     assert!(
@@ -221,7 +223,7 @@ fn after_an_e_stop_the_move_resumes_from_the_measured_state() {
     // Free for 100 ms (half the move): the module follows its commands.
     let (_, seen) = rig.run(11, Duration::from_millis(100), 0, |c| c.unwrap_or(0.5));
     let last = *seen.last().expect("commands");
-    assert!(last > 0.55 && last < 0.79, "mid-move: {last}");
+    assert!(last > 0.52 && last < 0.79, "mid-move: {last}");
     // E-stop: the module holds 0.05 rad short of its last command.
     let held = last - 0.05;
     let _ = rig.run(11, Duration::from_millis(300), fault::ESTOP, |_| held);
@@ -245,6 +247,66 @@ fn after_an_e_stop_the_move_resumes_from_the_measured_state() {
         e.map(|e| e.code),
         Some(CODE_TRAJECTORY_DONE),
         "the resumed move completes"
+    );
+    rig.finish();
+}
+
+#[test]
+fn the_clock_waits_for_a_module_that_lags_behind() {
+    let rig = Rig::start("exec-lag", 30.0);
+    rig.wait_for_planner();
+    rig.send_move(12, 0.5, 0.8);
+    // The module moves at most 0.5 rad/s toward its command (the move's quintic peaks at
+    // 1.875 × 0.3 rad / 0.2 s = 2.8 rad/s): a clock that ran on would command 0.8 while the
+    // module is still near 0.6. The executor's bound is 0.03 rad; one 1 ms cycle of the
+    // quintic is at most 2.8 mrad, and the state is up to 2 ms old.
+    let mut theta = 0.5_f64;
+    let mut last = Instant::now();
+    let mut lead = 0.0_f64;
+    let (e, seen) = rig.run(12, WATCHDOG, 0, |cmd| {
+        let dt = last.elapsed().as_secs_f64();
+        last = Instant::now();
+        if let Some(c) = cmd {
+            lead = lead.max(c - theta);
+            theta += (c - theta).clamp(-0.5 * dt, 0.5 * dt);
+        }
+        theta
+    });
+    let e = e.expect("an outcome");
+    assert_eq!(e.code, CODE_TRAJECTORY_DONE, "{}", e.text.as_str());
+    assert!(seen.len() > 100, "{} commands", seen.len());
+    assert!(
+        lead < 0.03 + 0.01,
+        "the setpoint ran {lead:.4} rad ahead of the module"
+    );
+    // 0.27 rad (to within the bound of the end) at 0.5 rad/s take 0.54 s, 0.34 s longer than the
+    // move: the clock was held (cycles the planner missed under load are not counted).
+    let held: f64 = e
+        .text
+        .as_str()
+        .split("clock held ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("{}", e.text.as_str()));
+    assert!(held > 100.0, "{}", e.text.as_str());
+    rig.finish();
+}
+
+#[test]
+fn a_module_that_stops_following_fails_the_move_with_the_joint() {
+    let rig = Rig::start("exec-lag-stuck", 0.5);
+    rig.wait_for_planner();
+    rig.send_move(13, 0.5, 0.8);
+    // The module follows until 0.6 and sticks there: the clock waits 0.5 s, then the move
+    // fails naming the joint (θ is joint 1) instead of waiting for ever.
+    let (e, _) = rig.run(13, WATCHDOG, 0, |c| c.unwrap_or(0.5).min(0.6));
+    let e = e.expect("an outcome");
+    assert_eq!(e.code, CODE_TRAJECTORY_FAILED, "{}", e.text.as_str());
+    assert!(
+        e.text.as_str().contains("stopped following: joint 1"),
+        "{}",
+        e.text.as_str()
     );
     rig.finish();
 }
