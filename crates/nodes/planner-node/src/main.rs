@@ -118,6 +118,15 @@ struct Active {
     lag_total_ns: u64,
 }
 
+/// The joint farthest from its counterpart in `a` and `b`, and how far `[rad]`.
+fn largest_gap(a: &[f64], b: &[f64]) -> (usize, f64) {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .enumerate()
+        .fold((0, 0.0), |m, x| if x.1 > m.1 { x } else { m })
+}
+
 /// The trajectory clock's speed for a measured lag `err` (the largest joint's distance from its
 /// setpoint): the planned speed up to half of `max_lag`, slowing linearly to a stop at
 /// `max_lag`, so that the setpoint never leads the arm by more than `max_lag` and one cycle.
@@ -303,12 +312,7 @@ fn run(args: Args) -> Result<()> {
             let seg = a.segments[a.index];
             let seg_modes = ModeString::from_bits(seg.modes, n_units).unwrap_or(modes_meas);
             let (q, qd, _) = motion(&seg).eval(a.t_ns as f64 * 1e-9);
-            let (lag_joint, err) = q
-                .iter()
-                .zip(&q_meas)
-                .map(|(a, b)| (a - b).abs())
-                .enumerate()
-                .fold((0, 0.0), |b, x| if x.1 > b.1 { x } else { b });
+            let (lag_joint, err) = largest_gap(&q, &q_meas);
             a.max_error = a.max_error.max(err);
             let switching = seg_modes != modes_meas;
             // The clock's speed (1: the planned timing): the setpoint's velocity is scaled with
@@ -343,7 +347,8 @@ fn run(args: Args) -> Result<()> {
             } else if a.t_ns < seg.duration_ns {
                 rate = 0.0;
             }
-            let qd: Vec<f64> = qd.iter().map(|v| v * rate).collect();
+            let mut qd = qd;
+            qd.iter_mut().for_each(|v| *v *= rate);
             let last = a.index + 1 == a.segments.len();
             if a.t_ns >= seg.duration_ns && !switching && !last {
                 a.index += 1;
@@ -352,9 +357,7 @@ fn run(args: Args) -> Result<()> {
             } else if a.t_ns >= seg.duration_ns && !switching {
                 // The trajectory's time is up: done only once the measured state is at the goal.
                 let n = usize::from(seg.n_joints).min(MAX_JOINTS).min(q_meas.len());
-                let (joint, goal_err) = (0..n)
-                    .map(|j| (j, (seg.q_end[j] - q_meas[j]).abs()))
-                    .fold((0, 0.0), |b, x| if x.1 > b.1 { x } else { b });
+                let (joint, goal_err) = largest_gap(&seg.q_end[..n], &q_meas[..n]);
                 if goal_err <= args.goal_tolerance_rad {
                     finished = Some(Ok((a.max_error, goal_err)));
                 } else {
