@@ -62,6 +62,9 @@ pub enum Command {
     /// Publish a recording back into an arm, with its timing; `--rerun`: re-run the
     /// kinematics and dynamics on a lockstep recording and compare bit for bit.
     Replay(pbt_recorder::cli::ReplayArgs),
+    /// Reach an arm from another machine over iceoryx2's Zenoh tunnel: its state read-only,
+    /// commands only when allowed (runs `pbt-bridge`; `pbt bridge --help`).
+    Bridge(crate::bridge::BridgeArgs),
 }
 
 #[derive(Debug, Args, Clone)]

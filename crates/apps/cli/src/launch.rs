@@ -98,7 +98,9 @@ fn build_programs(config: &Path) -> Result<()> {
         .and_then(|n| n.to_str())
         .unwrap_or("debug");
     let spec = pbt_model::load(config)?;
-    let pkgs = pbt_launcher::required_packages(&spec);
+    let text = std::fs::read_to_string(config)?;
+    let cfg = pbt_launcher::LaunchConfig::parse(&text, config)?;
+    let pkgs = pbt_launcher::required_packages(&spec, &cfg);
     let mut cmd = std::process::Command::new(cargo);
     cmd.arg("build").arg("--quiet");
     if profile == "release" {

@@ -1,6 +1,7 @@
 //! The `pbt` command: kinematics queries and URDF export on an arm config.
 
 mod args;
+mod bridge;
 mod driver;
 mod dxl;
 mod ipc;
@@ -61,5 +62,6 @@ fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
         C::Simulate(a) => simulate::simulate(&a),
         C::Record(a) => record::record(&a),
         C::Replay(a) => record::replay(&a),
+        C::Bridge(a) => bridge::bridge(&a),
     }
 }

@@ -127,6 +127,9 @@ pub struct LaunchConfig {
     pub record_ipc: Option<PathBuf>,
     /// Viewer address for `connect`.
     pub connect_url: Option<String>,
+    /// Run a bridge (`pbt-bridge`, the arm side) that makes the arm's state reachable from
+    /// another machine over Zenoh. By default, none.
+    pub bridge: Option<BridgeConfig>,
     /// A task step is done only when every measured joint is this close to the step's goal
     /// `[rad]`. By default, 0.02 rad.
     pub goal_tolerance_rad: f64,
@@ -168,6 +171,7 @@ impl Default for LaunchConfig {
             record: None,
             record_ipc: None,
             connect_url: None,
+            bridge: None,
             goal_tolerance_rad: 0.02,
             settle_timeout_s: 3.0,
             max_lag_rad: 0.03,
@@ -175,6 +179,21 @@ impl Default for LaunchConfig {
             lockstep: false,
         }
     }
+}
+
+/// `[launch] bridge = { … }`: the arm side of a link to other machines (`pbt bridge`).
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeConfig {
+    /// Zenoh endpoints to listen on (e.g. `tcp/0.0.0.0:7447`). By default, none.
+    pub listen: Vec<String>,
+    /// Zenoh endpoints to connect to. By default, none (with neither, Zenoh scouts the LAN).
+    pub connect: Vec<String>,
+    /// Topics that cross besides the state topics (globs relative to the arm): a command topic
+    /// among them lets the other machine command the arm. By default, none.
+    pub allow: Vec<String>,
+    /// A Zenoh configuration file (JSON5, relative to the arm config). By default, none.
+    pub zenoh_config: Option<PathBuf>,
 }
 
 #[derive(Deserialize)]
@@ -189,6 +208,9 @@ impl LaunchConfig {
         let mut c = pbt_model::parse_as::<File>(text, path)?.launch;
         if let Some(t) = &c.task {
             c.task = Some(path.parent().unwrap_or(Path::new(".")).join(t));
+        }
+        if let Some(z) = c.bridge.as_mut().and_then(|b| b.zenoh_config.as_mut()) {
+            *z = path.parent().unwrap_or(Path::new(".")).join(&*z);
         }
         let bad = |field: &str, reason: String| pbt_model::ConfigError::Invalid {
             path: path.to_path_buf(),

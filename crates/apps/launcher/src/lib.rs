@@ -16,7 +16,9 @@ mod summary;
 mod supervise;
 pub mod task;
 
-pub use config::{LaunchConfig, ProcessKind, RerunSink, RestartConfig, RestartPolicy};
+pub use config::{
+    BridgeConfig, LaunchConfig, ProcessKind, RerunSink, RestartConfig, RestartPolicy,
+};
 pub use error::LaunchError;
 pub use pbt_ipc::namespace_files;
 pub use plan::{plugin_path, required_packages, world_serves};

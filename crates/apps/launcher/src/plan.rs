@@ -16,16 +16,20 @@ pub fn plugin_path(bin_dir: &Path, plugin: &str) -> PathBuf {
     }
 }
 
-/// The cargo packages a launch of `spec` runs: every process kind's program, the IPC recorder
-/// (`--record-ipc`), and the plugins the modules name (plugins given as paths are the user's to
+/// The cargo packages a launch of `spec` with `cfg` runs: every process kind's program, the IPC
+/// recorder (`--record-ipc`), the bridge when `cfg` has one, and the plugins the modules name (plugins given as paths are the user's to
 /// build). `pbt launch` under `cargo run`
 /// builds these.
-pub fn required_packages(spec: &ArmSpec) -> Vec<String> {
+pub fn required_packages(spec: &ArmSpec, cfg: &LaunchConfig) -> Vec<String> {
     let mut pkgs: Vec<String> = ProcessKind::ALL
         .iter()
         .map(|k| k.program().to_string())
         .collect();
     pkgs.push("pbt-recorder".to_string());
+    // Zenoh takes minutes to build: only for a launch that runs a bridge.
+    if cfg.bridge.is_some() {
+        pkgs.push("pbt-bridge".to_string());
+    }
     for u in &spec.units {
         if !naming::is_path(&u.driver.plugin) {
             pkgs.push(naming::package_name(&u.driver.plugin));
@@ -251,6 +255,36 @@ pub(crate) fn process_specs(
             }
         }
     }
+    if let Some(b) = &cfg.bridge {
+        let name = "pbt-bridge";
+        let program = bin.join(name);
+        if !program.is_file() {
+            return Err(LaunchError::Missing {
+                what: format!("program {name}"),
+                path: program,
+                hint: build_hint(name),
+            });
+        }
+        let mut args = base.clone();
+        for (flag, values) in [
+            ("--listen", &b.listen),
+            ("--connect", &b.connect),
+            ("--allow", &b.allow),
+        ] {
+            for v in values {
+                args.extend([flag.to_string(), v.clone()]);
+            }
+        }
+        if let Some(z) = &b.zenoh_config {
+            args.extend(["--zenoh-config".to_string(), z.display().to_string()]);
+        }
+        out.push(ProcessSpec {
+            name: "bridge".into(),
+            program,
+            args,
+            heartbeats: true,
+        });
+    }
     if let Some(path) = &cfg.record_ipc {
         let name = "pbt-recorder";
         let program = bin.join(name);
@@ -321,7 +355,8 @@ pub(crate) fn lockstep(
             }
         }
         let node = match p.name.as_str() {
-            "logger" | "world" => continue,
+            // The bridge relays at the wall clock's pace: the run never waits for it.
+            "logger" | "world" | "bridge" => continue,
             "host" => "host-driver".to_string(),
             n => n.to_string(),
         };

@@ -4,7 +4,7 @@
 use crate::iceoryx2::prelude::CallbackProgression;
 use crate::{CycleStats, Node, NodeError, OpenError, SendError, Subscriber};
 use pbt_model::{ArmSpec, Mode, ModeString};
-use pbt_msgs::{HostState, ModuleState, Namespace, NodeRunState};
+use pbt_msgs::{HostState, Message, ModuleState, Namespace, NodeRunState, Topic};
 use std::time::{Duration, Instant};
 
 /// The arm's measured joint state.
@@ -218,4 +218,32 @@ pub fn run_on_samples<T: pbt_msgs::Message, E: From<SampleLoopError>>(
     beat(&mut hb, NodeRunState::Stopping, &stats)?;
     drop(guards);
     Ok(stats)
+}
+
+/// The topics every launch of `spec` has (module states and commands, kinematics, dynamics,
+/// trajectory, heartbeat, events, and the host arm's when it has one) as (topic, service,
+/// type name), for a recorder or a bridge to open before any process has sent on them.
+pub fn arm_topics(ns: &Namespace, spec: &pbt_model::ArmSpec) -> Vec<(String, String, String)> {
+    fn entry<T: Message>(ns: &Namespace, t: &Topic<T>) -> (String, String, String) {
+        let service = t.name().to_string();
+        let topic = ns.relative(&service).unwrap_or(&service).to_string();
+        (topic, service, T::TYPE_NAME.to_string())
+    }
+    let mut out = Vec::new();
+    for k in 1..=spec.n_units() {
+        if let (Ok(s), Ok(c)) = (ns.module_state(k), ns.module_command(k)) {
+            out.push(entry(ns, &s));
+            out.push(entry(ns, &c));
+        }
+    }
+    out.push(entry(ns, &ns.kinematics()));
+    out.push(entry(ns, &ns.dynamics()));
+    out.push(entry(ns, &ns.trajectory()));
+    out.push(entry(ns, &ns.heartbeat()));
+    out.push(entry(ns, &ns.events()));
+    if spec.host.is_some() {
+        out.push(entry(ns, &ns.host_state()));
+        out.push(entry(ns, &ns.host_command()));
+    }
+    out
 }

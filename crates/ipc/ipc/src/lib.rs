@@ -19,6 +19,8 @@
 //!   pbt::ModuleState.v2, the service carries pbt::ModuleState.v1").
 //! - [`introspect`]: `topics`, `echo`, `hz`, `nodes` as functions taking a writer.
 //! - [`lockstep`]: runs in which the world process is every node's clock (`--lockstep`).
+//! - [`bytes`]: ports of a message type named at run time that move samples as bytes (the
+//!   recorder, the replay, the bridge's relays).
 //! - [`say!`]: `eprintln!` in one write, so the lines of a launch's processes never interleave.
 //!
 //! ```no_run
@@ -41,6 +43,7 @@
 
 pub mod args;
 pub mod arm;
+pub mod bytes;
 mod cycle;
 pub mod driver;
 mod error;
@@ -67,8 +70,8 @@ pub use error::{
 pub use health::process_alive;
 pub use health::{HeartbeatMonitor, Liveness};
 pub use node::{
-    arm_root, cleanup_dead_nodes, domain_config, init_logging, list_nodes, CleanupReport, Node,
-    NodeInfo, NodeLife, NodeOptions,
+    arm_root, cleanup_dead_nodes, domain_config, domain_prefix, host_tag, init_logging, list_nodes,
+    CleanupReport, Node, NodeInfo, NodeLife, NodeOptions,
 };
 pub use pubsub::{Publisher, Received, SendReport, SeqStatus, Subscriber, SubscriberStats};
 pub use rpc::{Client, Detached, IncomingRequest, PendingReply, Reply, Server};

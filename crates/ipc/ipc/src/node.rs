@@ -22,7 +22,7 @@ use crate::error::NodeError;
 pub fn domain_config(ns: &Namespace) -> Result<Config, NodeError> {
     init_logging();
     let mut config = Config::default();
-    let prefix = ns.domain();
+    let prefix = domain_prefix(ns);
     config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|_| NodeError::BadDomain {
         arm: ns.arm().to_string(),
         prefix: prefix.clone(),
@@ -44,8 +44,9 @@ pub fn domain_config(ns: &Namespace) -> Result<Config, NodeError> {
 }
 
 /// The arm's private iceoryx2 root folder (node and service files):
-/// `$PBT_IPC_ROOT/<arm>/`, by default `/tmp/pbt-<uid>/<arm>/`. Every process of an arm (and the
-/// Python example) derives the same folder from the arm's name.
+/// `$PBT_IPC_ROOT/<arm>/`, by default `/tmp/pbt-<uid>/<arm>/` (`<arm>@<host>` under a
+/// [`host_tag`]). Every process of an arm (and the Python example) derives the same folder from
+/// the arm's name.
 #[allow(unsafe_code)]
 pub fn arm_root(ns: &Namespace) -> std::path::PathBuf {
     let base = match std::env::var_os("PBT_IPC_ROOT") {
@@ -53,7 +54,31 @@ pub fn arm_root(ns: &Namespace) -> std::path::PathBuf {
         // SAFETY: geteuid has no preconditions.
         _ => std::path::PathBuf::from(format!("/tmp/pbt-{}", unsafe { libc::geteuid() })),
     };
-    base.join(ns.arm())
+    match host_tag() {
+        Some(host) => base.join(format!("{}@{host}", ns.arm())),
+        None => base.join(ns.arm()),
+    }
+}
+
+/// `$PBT_IPC_HOST`: a name that makes this process one of several simulated machines on one
+/// computer (a bridge's two sides in a test). Its arms get their own shared-memory prefix
+/// (`iox2_pbt-<host>_<arm>_`) and root folder, so the same arm name on two "hosts" never meets
+/// but through a bridge. Letters, digits and `-` only; anything else is ignored.
+pub fn host_tag() -> Option<String> {
+    let host = std::env::var("PBT_IPC_HOST").ok()?;
+    let ok = !host.is_empty()
+        && host.len() <= 32
+        && host.chars().all(|c| c.is_ascii_alphanumeric() || c == '-');
+    ok.then_some(host)
+}
+
+/// The file prefix of the arm's iceoryx2 domain: [`Namespace::domain`], or
+/// `iox2_pbt-<host>_<arm>_` under a [`host_tag`] (never a prefix of another host's).
+pub fn domain_prefix(ns: &Namespace) -> String {
+    match host_tag() {
+        Some(host) => format!("iox2_pbt-{host}_{}_", ns.arm()),
+        None => ns.domain(),
+    }
 }
 
 /// Creates `dir` (and its parent) 0700 if missing; refuses a folder (or parent) that is a

@@ -57,16 +57,25 @@ impl<T: Message> fmt::Debug for Publisher<T> {
 
 impl<T: Message> Publisher<T> {
     pub(crate) fn open(node: &Node, topic: &Topic<T>) -> Result<Self, OpenError> {
+        Self::open_with(node, topic, false)
+    }
+
+    /// `tunnel`: a service a tunnel may have mirrored ([`Node::tunnel_publisher`]).
+    fn open_with(node: &Node, topic: &Topic<T>, tunnel: bool) -> Result<Self, OpenError> {
         let name = topic.name().to_string();
         let q = T::QOS;
-        let factory = services::pubsub::<T>(node, &name)?;
+        let factory = if tunnel {
+            services::pubsub_any::<T>(node, &name)?.0
+        } else {
+            services::pubsub::<T>(node, &name)?
+        };
         let port = factory
             .publisher_builder()
             .max_loaned_samples(q.publisher_loans)
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(|e| port_error(&name, "publisher", q.max_publishers, e))?;
-        let notifier = if q.wake {
+        let notifier = if q.wake && !tunnel {
             let events = services::topic_wake_event(node, &name, &q)?;
             let notifier = events
                 .notifier_builder()
@@ -363,15 +372,34 @@ const POLL: Duration = Duration::from_micros(100);
 
 impl<T: Message> Subscriber<T> {
     pub(crate) fn open(node: &Node, topic: &Topic<T>, wake: bool) -> Result<Self, OpenError> {
+        Self::open_with(node, topic, wake, false)
+    }
+
+    /// `tunnel`: a service a tunnel may have mirrored ([`Node::tunnel_subscriber`]); the
+    /// buffer is then the service's own.
+    fn open_with(
+        node: &Node,
+        topic: &Topic<T>,
+        wake: bool,
+        tunnel: bool,
+    ) -> Result<Self, OpenError> {
         let name = topic.name().to_string();
         let q = T::QOS;
-        let factory = services::pubsub::<T>(node, &name)?;
-        let port = factory
-            .subscriber_builder()
-            .buffer_size(q.subscriber_buffer)
+        let (factory, ours) = if tunnel {
+            services::pubsub_any::<T>(node, &name)?
+        } else {
+            (services::pubsub::<T>(node, &name)?, true)
+        };
+        let builder = factory.subscriber_builder();
+        let builder = if ours {
+            builder.buffer_size(q.subscriber_buffer)
+        } else {
+            builder
+        };
+        let port = builder
             .create()
             .map_err(|e| port_error(&name, "subscriber", q.max_subscribers, e))?;
-        let listener = if wake && q.wake {
+        let listener = if wake && q.wake && !tunnel {
             let events = services::topic_wake_event(node, &name, &q)?;
             Some(
                 events
@@ -571,6 +599,25 @@ impl Node {
         topic: &Topic<T>,
     ) -> Result<Subscriber<T>, OpenError> {
         Subscriber::open(self, topic, true)
+    }
+
+    /// A subscriber on a service that a tunnel from another machine may have created (a
+    /// bridge's relay): opened with the settings the service has, created with `T`'s QoS when
+    /// it does not exist yet; it never sleeps.
+    pub fn tunnel_subscriber<T: Message>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Subscriber<T>, OpenError> {
+        Subscriber::open_with(self, topic, false, true)
+    }
+
+    /// A publisher on a service that a tunnel may have created (see
+    /// [`Node::tunnel_subscriber`]); it wakes no sleeping reader.
+    pub fn tunnel_publisher<T: Message>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Publisher<T>, OpenError> {
+        Publisher::open_with(self, topic, true)
     }
 }
 

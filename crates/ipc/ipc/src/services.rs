@@ -53,6 +53,35 @@ fn retry<R, E: Copy>(
     }
 }
 
+/// Opens the publish-subscribe service `name` for `T` with whatever settings it has (only the
+/// type must match), or creates it with `T::QOS` when there is none: the services a tunnel
+/// mirrors from another machine carry the tunnel's settings, not ours.
+pub(crate) fn pubsub_any<T: Message>(
+    node: &Node,
+    name: &str,
+) -> Result<(PubSubFactory<T>, bool), OpenError> {
+    let sname = service_name(name)?;
+    match node
+        .inner
+        .service_builder(&sname)
+        .publish_subscribe::<T>()
+        .open()
+    {
+        Ok(f) => Ok((f, false)),
+        Err(PublishSubscribeOpenError::DoesNotExist) => Ok((pubsub::<T>(node, name)?, true)),
+        Err(PublishSubscribeOpenError::IncompatibleTypes) => Err(type_mismatch::<T>(
+            node,
+            name,
+            &sname,
+            MessagingPattern::PublishSubscribe,
+        )),
+        Err(e) => Err(OpenError::Service {
+            service: name.to_string(),
+            cause: Box::new(e),
+        }),
+    }
+}
+
 /// Opens or creates the publish-subscribe service `name` for `T` with `T::QOS`.
 pub(crate) fn pubsub<T: Message>(node: &Node, name: &str) -> Result<PubSubFactory<T>, OpenError> {
     crate::sweep::settle_unsized_segments(&node.config);

@@ -307,7 +307,7 @@ pub(crate) fn release_domain_if_unused(config: &Config) {
 /// (iceoryx2 keeps node files in one folder per node), sorted. Empty once the arm's last node
 /// has left: the launcher's "shared memory: clean" and the tests' leak checks read this.
 pub fn namespace_files(ns: &pbt_msgs::Namespace) -> Vec<PathBuf> {
-    let prefix = ns.domain();
+    let prefix = crate::node::domain_prefix(ns);
     let root = crate::node::arm_root(ns);
     let mut found = Vec::new();
     for dir in [Path::new(SHM_DIR), root.as_path()] {

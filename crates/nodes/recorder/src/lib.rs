@@ -9,12 +9,12 @@
 
 pub mod cli;
 mod filter;
-mod ports;
 mod record;
 mod replay;
 mod rerun;
 
 pub use filter::{TopicFilter, TopicFilterError};
-pub use record::{arm_topics, record, RecordError, RecordOptions, RecordReport, TopicCount};
+pub use pbt_ipc::arm::arm_topics;
+pub use record::{record, RecordError, RecordOptions, RecordReport, TopicCount};
 pub use replay::{replay, Rate, ReplayError, ReplayOptions, ReplayReport};
 pub use rerun::{rerun, RerunError, RerunOptions, RerunReport, TopicMatch};

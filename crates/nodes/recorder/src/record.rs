@@ -7,9 +7,9 @@ use std::time::{Duration, Instant};
 use pbt_ipc::introspect::pubsub_topics;
 use pbt_ipc::{CycleOptions, Flow, Node, NodeOptions, SeqStatus};
 use pbt_mcap::{McapError, McapWriter, WriteSummary};
-use pbt_msgs::{monotonic_ns, Message, Namespace, Topic};
+use pbt_msgs::{monotonic_ns, Namespace};
 
-use crate::ports::BytesIn;
+use pbt_ipc::bytes::BytesIn;
 
 use crate::TopicFilter;
 
@@ -211,34 +211,6 @@ fn drain_into(
     .map_err(ipc)
 }
 
-/// The topics every launch of `spec` has (module states and commands, kinematics, dynamics,
-/// trajectory, heartbeat, events, and the host arm's when it has one) as (topic, service,
-/// type name), for [`RecordOptions::upfront`].
-pub fn arm_topics(ns: &Namespace, spec: &pbt_model::ArmSpec) -> Vec<(String, String, String)> {
-    fn entry<T: Message>(ns: &Namespace, t: &Topic<T>) -> (String, String, String) {
-        let service = t.name().to_string();
-        let topic = ns.relative(&service).unwrap_or(&service).to_string();
-        (topic, service, T::TYPE_NAME.to_string())
-    }
-    let mut out = Vec::new();
-    for k in 1..=spec.n_units() {
-        if let (Ok(s), Ok(c)) = (ns.module_state(k), ns.module_command(k)) {
-            out.push(entry(ns, &s));
-            out.push(entry(ns, &c));
-        }
-    }
-    out.push(entry(ns, &ns.kinematics()));
-    out.push(entry(ns, &ns.dynamics()));
-    out.push(entry(ns, &ns.trajectory()));
-    out.push(entry(ns, &ns.heartbeat()));
-    out.push(entry(ns, &ns.events()));
-    if spec.host.is_some() {
-        out.push(entry(ns, &ns.host_state()));
-        out.push(entry(ns, &ns.host_command()));
-    }
-    out
-}
-
 /// Finds the topics to record. Listing an arm's services reads every service's config and
 /// checks its nodes (hundreds of milliseconds in a debug build), so it runs on a thread of its
 /// own, and only when the services' directory changed (or every few seconds, since file times
@@ -342,7 +314,7 @@ pub fn record(
                 (topic, service, type_name): (String, String, String),
                 notice: &mut dyn FnMut(&str)|
      -> Result<(), RecordError> {
-        match crate::ports::subscribe(&node, &service, &type_name) {
+        match pbt_ipc::bytes::subscribe(&node, &service, &type_name) {
             Ok(tap) => {
                 let channel = Item::Channel {
                     topic: topic.clone(),

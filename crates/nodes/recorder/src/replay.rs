@@ -8,7 +8,7 @@ use pbt_ipc::{Node, NodeOptions};
 use pbt_mcap::{McapError, Recording};
 use pbt_msgs::Namespace;
 
-use crate::ports::BytesOut;
+use pbt_ipc::bytes::BytesOut;
 
 use crate::TopicFilter;
 
@@ -113,7 +113,7 @@ impl<'n> Sinks<'n> {
     ) -> Result<(), String> {
         if !self.open.contains_key(topic) {
             let service = self.ns.resolve(topic);
-            let sink = crate::ports::publish(self.node, &service, type_name)
+            let sink = pbt_ipc::bytes::publish(self.node, &service, type_name)
                 .map_err(|e| format!("topic {topic}: {e}"))?;
             self.open.insert(topic.to_string(), sink);
         }

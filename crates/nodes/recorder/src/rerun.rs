@@ -19,9 +19,9 @@ use pbt_ipc::{Node, NodeOptions};
 use pbt_mcap::{McapError, Recording};
 use pbt_msgs::{visit_type, LockstepTurn, Message, Namespace, TypeVisitor, STAGE_RECORDER};
 
-use crate::ports::BytesIn;
 use crate::replay::{Sinks, NOT_REPLAYED};
 use crate::TopicFilter;
+use pbt_ipc::bytes::BytesIn;
 
 /// Topics published before the kinematics' turn (by the world and the drivers).
 const EARLY: [&str; 4] = [
@@ -220,7 +220,7 @@ pub fn rerun(
     let mut collect: Vec<Output> = Vec::new();
     for (topic, (type_name, _)) in &recorded {
         let service = ns.resolve(topic);
-        let c = crate::ports::subscribe(&node, &service, type_name).map_err(ipc)?;
+        let c = pbt_ipc::bytes::subscribe(&node, &service, type_name).map_err(ipc)?;
         collect.push((topic.clone(), c, Vec::new()));
     }
     let mut coordinator = Coordinator::new(&node, &opts.participants).map_err(ipc)?;

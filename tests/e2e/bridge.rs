@@ -1,0 +1,268 @@
+//! `pbt bridge` between two "hosts" on this machine (two iceoryx2 domains, `PBT_IPC_HOST`),
+//! connected through Zenoh over the loopback: the far side sees the arm's states with their
+//! sequence numbers, nothing it publishes reaches the arm, and killing a bridge stops neither
+//! the arm nor a far reader.
+
+use pbt_mcap::Recording;
+use pbt_test_support::{bin_dir, namespace, root, shm_files, Launcher};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+/// A TCP port nobody listens on now.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// `pbt ARGS` on the far host.
+fn far(args: &[&str]) -> Command {
+    let mut c = Command::new(bin_dir().join("pbt"));
+    c.args(args).env("PBT_IPC_HOST", "far").current_dir(root());
+    c
+}
+
+/// `(sequence, bytes)` of every sample of `topic` in a recording.
+fn samples(path: &Path, topic: &str) -> Vec<(u32, Vec<u8>)> {
+    Recording::open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .samples()
+        .map(|s| s.unwrap())
+        .filter(|s| s.topic == topic)
+        .map(|s| (s.sequence, s.data.to_vec()))
+        .collect()
+}
+
+fn output(c: Child) -> String {
+    let o = c.wait_with_output().unwrap();
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_write_them() {
+    let ns = namespace("bridge");
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (arm_port, far_port) = (free_port(), free_port());
+    // The two-module arm with the arm side of a bridge in its launch.
+    let configs = root().join("configs");
+    let text = std::fs::read_to_string(configs.join("two_module_arm.toml"))
+        .unwrap()
+        .replace("\"scenes/", &format!("\"{}/scenes/", configs.display()))
+        .replace("\"tasks/", &format!("\"{}/tasks/", configs.display()))
+        .replace(
+            "[launch]\n",
+            &format!(
+                "[launch]\nbridge = {{ listen = [\"tcp/127.0.0.1:{arm_port}\"], connect = [\"tcp/127.0.0.1:{far_port}\"] }}\n"
+            ),
+        );
+    let cfg = dir.join("bridged.toml");
+    std::fs::write(&cfg, text).unwrap();
+    // Alone: two bridges, two recorders and a logger beside the arm load two cores like a
+    // second launch, and a relay not served for 32 ms loses samples.
+    let mut l = Launcher::start_alone(
+        cfg.to_str().unwrap(),
+        &["--namespace", &ns, "--rerun", "off"],
+    );
+    l.wait_for("all 7 processes ready");
+    let mut far_bridge = far(&["bridge", "--namespace", &ns, "--remote", "-v"])
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--listen", &format!("tcp/127.0.0.1:{far_port}")])
+        .args(["--connect", &format!("tcp/127.0.0.1:{arm_port}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Its lines, read as they come (a full pipe would block it).
+    let bridge_lines = {
+        use std::io::BufRead as _;
+        let stderr = far_bridge.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            std::io::BufReader::new(stderr)
+                .lines()
+                .map_while(Result::ok)
+                .collect::<Vec<_>>()
+                .join("\n")
+        })
+    };
+    // The far side's first relayed state: the link is up.
+    let first = far(&["echo", "module/2/state", "--namespace", &ns, "--json"])
+        .args(["--count", "1", "--timeout", "30"])
+        .output()
+        .unwrap();
+    assert!(
+        first.status.success() && String::from_utf8_lossy(&first.stdout).contains("\"module\":2"),
+        "{}{}",
+        String::from_utf8_lossy(&first.stdout),
+        String::from_utf8_lossy(&first.stderr)
+    );
+    // Two recorders of the module states, one per host; the arm's spans the far one.
+    let (near, far_file) = (dir.join("near.mcap"), dir.join("far.mcap"));
+    let rec = |c: &mut Command, file: &Path, seconds: &str| {
+        c.args(["--topics", "module/*/state", "--duration", seconds])
+            .arg("-o")
+            .arg(file)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let near_rec = rec(
+        Command::new(bin_dir().join("pbt")).args(["record", "--namespace", &ns]),
+        &near,
+        "12",
+    );
+    std::thread::sleep(Duration::from_millis(1000));
+    let far_rec = rec(&mut far(&["record", "--namespace", &ns]), &far_file, "4");
+    let far_said = output(far_rec);
+    assert!(far_said.contains("module/1/state"), "{far_said}");
+    // The far logger sees them too (3 s, after the recording: both at once in a debug build
+    // starve the bridges).
+    let far_rrd = dir.join("far.rrd");
+    let far_logger = Command::new(bin_dir().join("pbt-logger"))
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--namespace", &ns, "--duration", "3", "--save"])
+        .arg(&far_rrd)
+        .env("PBT_IPC_HOST", "far")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let logger_said = output(far_logger);
+    // Then the far host publishes module states of its own: a replay of its recording (old
+    // sequence numbers), which must never reach the arm.
+    let replay = far(&["replay"])
+        .arg(&far_file)
+        .args(["--namespace", &ns, "--rate", "max"])
+        .output()
+        .unwrap();
+    assert!(
+        replay.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
+    let near_said = output(near_rec);
+    // A far reader of the relayed states while its bridge is killed: once it has printed 200
+    // states, the bridge goes; the reader keeps running and ends on its own idle timeout.
+    let mut far_echo = far(&["echo", "module/1/state", "--namespace", &ns, "--json"])
+        .args(["--timeout", "3"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let echo_out = far_echo.stdout.take().unwrap();
+    let echo_lines = std::thread::spawn(move || {
+        use std::io::BufRead as _;
+        let mut n = 0u64;
+        for line in std::io::BufReader::new(echo_out)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if line.contains("\"module\":1") {
+                n += 1;
+                if n == 200 {
+                    let _ = tx.send(());
+                }
+            }
+        }
+        n
+    });
+    let echoing = rx.recv_timeout(Duration::from_secs(20)).is_ok();
+    // Killing the far bridge leaves the arm running: its task completes.
+    pbt_test_support::kill9(far_bridge.id());
+    let _ = far_bridge.wait();
+    let echoed = far_echo.wait_with_output().unwrap();
+    let echo_lines = echo_lines.join().unwrap();
+    assert!(
+        echoing && echoed.status.success(),
+        "the far echo across the bridge's kill: {:?}, {echo_lines} states: {}",
+        echoed.status,
+        String::from_utf8_lossy(&echoed.stderr)
+    );
+    let bridge_said = bridge_lines.join().unwrap();
+    assert!(bridge_said.contains("out module/1/state"), "{bridge_said}");
+    let (code, out) = l.finish();
+    // Every state the far host recorded is the arm's state of that sequence number, byte for
+    // byte, in order. Losses are allowed only as few as a debug build on two loaded cores
+    // makes them (a relay not served for 32 ms), under 1 %; the release benchmark shows none.
+    for topic in ["module/1/state", "module/2/state"] {
+        let far_s = samples(&far_file, topic);
+        let near_s: BTreeMap<u32, Vec<u8>> = samples(&near, topic).into_iter().collect();
+        assert!(
+            far_s.len() > 2000,
+            "{topic}: {} far samples: {far_said}\n{bridge_said}\n{out}",
+            far_s.len()
+        );
+        let mut lost = 0;
+        for w in far_s.windows(2) {
+            assert!(
+                w[1].0 > w[0].0,
+                "{topic}: far sequence went back after {}",
+                w[0].0
+            );
+            lost += u64::from(w[1].0 - w[0].0 - 1);
+        }
+        assert!(
+            lost * 100 < far_s.len() as u64,
+            "{topic}: {lost} lost of {}: {far_said}\n{bridge_said}\n{out}",
+            far_s.len()
+        );
+        let compared = far_s
+            .iter()
+            .filter(|(seq, bytes)| {
+                near_s
+                    .get(seq)
+                    .map(|b| {
+                        assert_eq!(b, bytes, "{topic} sequence {seq} differs across the bridge");
+                    })
+                    .is_some()
+            })
+            .count();
+        assert!(
+            compared * 100 >= far_s.len() * 99,
+            "{topic}: only {compared} of {} far samples found on the arm: {near_said}",
+            far_s.len()
+        );
+        // The arm's own recording went on in order: no replayed (older) state got in.
+        let seqs: Vec<u32> = near_s.keys().copied().collect();
+        assert!(near_said.contains(topic), "{near_said}");
+        assert!(seqs.len() > 5000, "{topic}: {} arm samples", seqs.len());
+        let backwards = samples(&near, topic)
+            .windows(2)
+            .filter(|w| w[1].0 <= w[0].0)
+            .count();
+        assert_eq!(backwards, 0, "{topic}: a far state reached the arm");
+    }
+    // The far logger read the relayed topics (what it counts as missed, under 5 %: its own
+    // accounting of every topic, heartbeats and events included).
+    let number_before = |key: &str| -> u64 {
+        logger_said
+            .split(key)
+            .next()
+            .and_then(|t| t.split_whitespace().last())
+            .and_then(|t| t.parse().ok())
+            .unwrap_or_else(|| panic!("no `{key}` in {logger_said}"))
+    };
+    let (read, missed) = (
+        number_before(" samples in"),
+        number_before(" missed upstream"),
+    );
+    assert!(read > 3000 && missed * 20 < read, "{logger_said}");
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("task: 7/7 steps"), "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+    // The far host's files of the killed bridge are swept by its next node.
+    let _ = far(&["nodes", "--namespace", &ns, "--cleanup"]).output();
+    std::fs::remove_dir_all(&dir).unwrap();
+}
