@@ -8,6 +8,7 @@ use std::time::Duration;
 const ARM: &str = "configs/two_module_arm.toml";
 
 mod bridge;
+mod identify;
 mod record;
 
 /// The largest goal error of a task's steps from the launch summary `[mrad]`.

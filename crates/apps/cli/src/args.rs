@@ -57,6 +57,11 @@ pub enum Command {
     Plan(crate::plan::PlanArgs),
     /// Integrate the coupled forward dynamics alone (no processes) and print every step.
     Simulate(crate::simulate::SimulateArgs),
+    /// An excitation trajectory for identification: a periodic Fourier series within the
+    /// arm's limits and scene, optimised for the regressor's condition number.
+    Excite(crate::identify::ExciteArgs),
+    /// Identify the arm's dynamics (masses, inertias, friction) from a recording of its motion.
+    Identify(crate::identify::IdentifyArgs),
     /// Record every topic of a running arm into an MCAP file (or `--info FILE` on one).
     Record(pbt_recorder::cli::RecordArgs),
     /// Publish a recording back into an arm, with its timing; `--rerun`: re-run the

@@ -4,6 +4,7 @@ mod args;
 mod bridge;
 mod driver;
 mod dxl;
+mod identify;
 mod ipc;
 mod kin;
 mod launch;
@@ -60,6 +61,8 @@ fn run(cli: args::Cli) -> anyhow::Result<ExitCode> {
         C::Workspace(a) => workspace::workspace(&a),
         C::Plan(a) => plan::plan(&a),
         C::Simulate(a) => simulate::simulate(&a),
+        C::Excite(a) => identify::excite(&a),
+        C::Identify(a) => identify::identify_cmd(&a),
         C::Record(a) => record::record(&a),
         C::Replay(a) => record::replay(&a),
         C::Bridge(a) => bridge::bridge(&a),

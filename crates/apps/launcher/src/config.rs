@@ -147,6 +147,10 @@ pub struct LaunchConfig {
     /// its turn each step, so that a run is reproducible bit for bit on any machine load
     /// (every module on the sim plugin). By default, `false` (free-running real time).
     pub lockstep: bool,
+    /// A config of the same arm whose masses the simulated world runs instead of this one's
+    /// (`pbt-sim-world --truth`; relative to the arm config). By default, none: the world is
+    /// the model.
+    pub world_truth: Option<PathBuf>,
 }
 
 impl Default for LaunchConfig {
@@ -177,6 +181,7 @@ impl Default for LaunchConfig {
             max_lag_rad: 0.03,
             task: None,
             lockstep: false,
+            world_truth: None,
         }
     }
 }
@@ -208,6 +213,9 @@ impl LaunchConfig {
         let mut c = pbt_model::parse_as::<File>(text, path)?.launch;
         if let Some(t) = &c.task {
             c.task = Some(path.parent().unwrap_or(Path::new(".")).join(t));
+        }
+        if let Some(t) = &c.world_truth {
+            c.world_truth = Some(path.parent().unwrap_or(Path::new(".")).join(t));
         }
         if let Some(z) = c.bridge.as_mut().and_then(|b| b.zenoh_config.as_mut()) {
             *z = path.parent().unwrap_or(Path::new(".")).join(&*z);

@@ -160,6 +160,9 @@ pub(crate) fn process_specs(
                 if let Some(scene) = &spec.scene {
                     args.extend(["--scene".to_string(), scene.clone()]);
                 }
+                if let Some(truth) = &cfg.world_truth {
+                    args.extend(["--truth".to_string(), truth.display().to_string()]);
+                }
                 // The physics under SCHED_FIFO just below the drivers: beside ordinary load
                 // (6 busy processes on 2 cores) it missed 30 % of its steps at normal
                 // priority, 1–2 % so.

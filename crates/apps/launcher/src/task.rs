@@ -47,6 +47,14 @@ pub struct Step {
     /// Pause `[s]`.
     #[serde(default)]
     pub wait: Option<f64>,
+    /// Run an excitation trajectory (`pbt excite -o FILE`, relative to the task file) for
+    /// identification: a planned move to its start, then the trajectory itself, executed as
+    /// it is (it was checked against limits, torques and the scene when it was made).
+    #[serde(default)]
+    pub excite: Option<std::path::PathBuf>,
+    /// The trajectory an `excite` step became (filled when the task is read).
+    #[serde(skip)]
+    pub play: Option<Vec<pbt_msgs::TrajectorySegment>>,
 }
 
 /// Where a step sends the tool.
@@ -107,6 +115,40 @@ impl Task {
         };
         task.check(spec)
             .map_err(|(i, field, reason)| invalid(i, field, reason))?;
+        // Excite steps: a move to the excitation's start, then the excitation itself.
+        let base = path.parent().unwrap_or(Path::new("."));
+        let mut expanded = Vec::with_capacity(task.steps.len());
+        for (i, step) in std::mem::take(&mut task.steps).into_iter().enumerate() {
+            let Some(file) = step.excite.clone() else {
+                expanded.push(step);
+                continue;
+            };
+            let file = base.join(file);
+            let text = std::fs::read_to_string(&file).map_err(|e| {
+                invalid(i, "excite", format!("cannot read {}: {e}", file.display()))
+            })?;
+            let ex = pbt_identification::ExcitationFile::parse(&text, &file)?;
+            let (start, segments) = excitation_segments(&ex, spec)
+                .map_err(|why| invalid(i, "excite", format!("{}: {why}", file.display())))?;
+            let name = step
+                .name
+                .clone()
+                .unwrap_or_else(|| format!("excite {}", file.display()));
+            expanded.push(Step {
+                name: Some(format!("{name}: to its start")),
+                joint: Some(start),
+                modes: Some(ex.modes.clone()),
+                excite: None,
+                ..step.clone()
+            });
+            expanded.push(Step {
+                name: Some(name),
+                excite: None,
+                play: Some(segments),
+                ..step
+            });
+        }
+        task.steps = expanded;
         // Object targets become points over the object.
         let mut scene = None;
         for (i, step) in task.steps.iter_mut().enumerate() {
@@ -164,12 +206,14 @@ impl Task {
                 s.gripper.is_some(),
                 s.wait.is_some(),
                 s.place.is_some(),
+                s.excite.is_some() || s.play.is_some(),
             ];
             if kinds.iter().filter(|k| **k).count() != 1 {
                 return Err((
                     i,
                     "joint",
-                    "a step has exactly one of joint, target, switch, gripper, place, wait".into(),
+                    "a step has exactly one of joint, target, switch, gripper, place, wait, excite"
+                        .into(),
                 ));
             }
             if let Some(p) = s.place {
@@ -257,6 +301,8 @@ impl Task {
             gripper: None,
             place: None,
             wait: None,
+            excite: None,
+            play: None,
         };
         Task {
             steps: vec![
@@ -338,6 +384,20 @@ enum Phase {
     Done,
 }
 
+impl Phase {
+    /// Executing trajectory `id` of `dur` seconds from now: it has three times as long, and
+    /// 10 s more, to report done.
+    fn executing(id: u64, dur: f64, place: Option<[f64; 3]>) -> Phase {
+        Phase::Executing {
+            id,
+            since_ns: pbt_msgs::monotonic_ns(),
+            timeout: pbt_ipc::args::checked_seconds(dur * 3.0 + 10.0)
+                .unwrap_or(Duration::from_secs(1_000_000)),
+            place,
+        }
+    }
+}
+
 /// How long a gripper step may take before it fails.
 const GRIPPER_TIMEOUT: Duration = Duration::from_secs(3);
 
@@ -369,6 +429,8 @@ pub struct TaskRunner {
     next_request: u64,
     /// The runner's turns in a lockstep run.
     turns: Option<pbt_ipc::lockstep::Participant>,
+    /// The largest tracking error the executor reported for the current step's trajectories.
+    step_error: Option<f64>,
 }
 
 impl TaskRunner {
@@ -400,6 +462,7 @@ impl TaskRunner {
             },
             next_request: 1,
             turns: None,
+            step_error: None,
         })
     }
 
@@ -478,6 +541,7 @@ impl TaskRunner {
                     if let Some(v) = number_after("max err ") {
                         self.report.max_tracking_error =
                             self.report.max_tracking_error.max(v * 1e-3);
+                        self.step_error = Some(self.step_error.unwrap_or(0.0).max(v * 1e-3));
                     }
                     if let Some(v) = number_after("goal err ") {
                         self.report.max_goal_error = self.report.max_goal_error.max(v * 1e-3);
@@ -649,7 +713,12 @@ impl TaskRunner {
                     self.index + 1,
                     self.task.steps.len()
                 );
-                if let Some(w) = step.wait {
+                if let Some(segments) = &step.play {
+                    match self.play(segments) {
+                        Ok((id, dur)) => self.phase = Phase::executing(id, dur, None),
+                        Err(why) => self.fail(format!("{name}: {why}")),
+                    }
+                } else if let Some(w) = step.wait {
                     let wait = pbt_ipc::args::checked_seconds(w).unwrap_or_default();
                     self.phase = Phase::Waiting {
                         until_ns: pbt_msgs::monotonic_ns().saturating_add(wait.as_nanos() as u64),
@@ -742,9 +811,14 @@ impl TaskRunner {
     }
 
     fn step_done(&mut self, out: &mut dyn std::io::Write) {
+        let tracking = self
+            .step_error
+            .take()
+            .map(|e| format!(" (max tracking error {:.2} mrad)", e * 1e3))
+            .unwrap_or_default();
         let _ = writeln!(
             out,
-            "  task   {}/{} done",
+            "  task   {}/{} done{tracking}",
             self.index + 1,
             self.task.steps.len()
         );
@@ -818,17 +892,26 @@ impl TaskRunner {
             return;
         };
         match outcome {
-            Ok((id, dur)) => {
-                self.phase = Phase::Executing {
-                    id,
-                    since_ns: pbt_msgs::monotonic_ns(),
-                    timeout: pbt_ipc::args::checked_seconds(dur * 3.0 + 10.0)
-                        .unwrap_or(Duration::from_secs(1_000_000)),
-                    place,
-                };
-            }
+            Ok((id, dur)) => self.phase = Phase::executing(id, dur, place),
             Err(why) => self.fail(format!("{name}: {why}")),
         }
+    }
+
+    /// Publishes an excitation's segments for execution under a trajectory id of the runner's
+    /// own (`0xE` in the top byte: never one of the planner's): its id and duration `[s]`.
+    fn play(&mut self, segments: &[pbt_msgs::TrajectorySegment]) -> Result<(u64, f64), String> {
+        let id = (0xE_u64 << 56) | (u64::from(std::process::id()) << 20) | self.next_request;
+        self.next_request += 1;
+        let mut duration = 0.0;
+        for seg in segments {
+            let mut seg = *seg;
+            seg.trajectory_id = id;
+            duration += seg.duration_ns as f64 * 1e-9;
+            self.trajectory
+                .publish(&seg)
+                .map_err(|e| pbt_ipc::error_chain(&e))?;
+        }
+        Ok((id, duration))
     }
 
     /// Publishes a planner reply's trajectory for execution: its id and duration `[s]`.
@@ -849,4 +932,55 @@ impl TaskRunner {
         }
         Ok((reply.trajectory_id, duration))
     }
+}
+
+/// An excitation as the executor's quintic segments (at most [`pbt_msgs::MAX_SEGMENTS`]), each
+/// matching the Fourier series' q, q̇, q̈ at both ends, and its start `q(0)` (where it also
+/// ends, at rest).
+pub fn excitation_segments(
+    ex: &pbt_identification::ExcitationFile,
+    spec: &ArmSpec,
+) -> Result<(Vec<f64>, Vec<pbt_msgs::TrajectorySegment>), String> {
+    let f = &ex.fourier;
+    let modes: ModeString = ex.modes.parse().map_err(|e| format!("modes: {e}"))?;
+    if modes.len() != spec.n_units() {
+        return Err(format!(
+            "modes {modes}: the arm has {} units",
+            spec.n_units()
+        ));
+    }
+    let n = spec.dof();
+    if f.q0.len() != n {
+        return Err(format!("{} joints, the arm has {n}", f.q0.len()));
+    }
+    if n > MAX_JOINTS {
+        return Err(format!(
+            "{n} joints; a trajectory carries at most {MAX_JOINTS}"
+        ));
+    }
+    let count = pbt_msgs::MAX_SEGMENTS;
+    let total = ex.duration_s();
+    let h = total / count as f64;
+    let mut segments = Vec::with_capacity(count);
+    for k in 0..count {
+        let (t0, t1) = (k as f64 * h, (k + 1) as f64 * h);
+        let (q0, qd0, qdd0) = f.eval(t0);
+        let (q1, qd1, qdd1) = f.eval(t1);
+        let mut seg = pbt_msgs::TrajectorySegment {
+            segment_index: k as u32,
+            segment_count: count as u32,
+            n_joints: n as u8,
+            modes: modes.to_bits(),
+            duration_ns: (h * 1e9).round() as u64,
+            ..Default::default()
+        };
+        seg.q_start[..n].copy_from_slice(&q0);
+        seg.qd_start[..n].copy_from_slice(&qd0);
+        seg.qdd_start[..n].copy_from_slice(&qdd0);
+        seg.q_end[..n].copy_from_slice(&q1);
+        seg.qd_end[..n].copy_from_slice(&qd1);
+        seg.qdd_end[..n].copy_from_slice(&qdd1);
+        segments.push(seg);
+    }
+    Ok((f.eval(0.0).0, segments))
 }

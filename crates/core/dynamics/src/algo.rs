@@ -188,7 +188,8 @@ impl Chain {
             dw: par.dw,
             a: ac,
         };
-        let (mut f, mut n) = if link.body.m != 0.0 {
+        // (A body of zero mass may still have a first moment or an inertia: a regressor's.)
+        let (mut f, mut n) = if link.body != Inertia::zero() {
             body_wrench(&link.body, &me)
         } else {
             (V3::zeros(), V3::zeros())

@@ -45,6 +45,9 @@ impl Energy {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dynamics {
     pub(crate) chain: Chain,
+    /// Per joint: armature and friction, zero unless identified.
+    joint_terms: Vec<crate::JointTerms>,
+    identified: bool,
     modes: ModeString,
     gravity: V3,
     n_units: usize,
@@ -53,14 +56,84 @@ pub struct Dynamics {
 
 impl Dynamics {
     /// Compiles the arm (mass model, payload, host) for a mode string; gravity [`GRAVITY`].
+    /// When the spec has identified parameters for the mode string (`identified` in the
+    /// config), they replace the mass model's bodies (the spec's payload is added to them)
+    /// and give the joint terms.
     pub fn new(spec: &ArmSpec, modes: &ModeString) -> Result<Self, DynamicsError> {
-        Ok(Dynamics {
-            chain: Chain::new(spec, modes)?,
+        let chain = Chain::new(spec, modes)?;
+        let dof = chain.dof;
+        let mut d = Dynamics {
+            chain,
+            joint_terms: vec![crate::JointTerms::default(); dof],
+            identified: false,
             modes: *modes,
             gravity: GRAVITY,
             n_units: spec.n_units(),
             host_dof: spec.host_dof(),
-        })
+        };
+        if let Some(set) = spec.identified.iter().find(|s| s.modes == *modes) {
+            // Identified without a payload: the spec's (the config's, a held object's) is
+            // added on top.
+            d.apply_identified(set)?;
+            d.chain.add_payload(spec.payload);
+        }
+        Ok(d)
+    }
+
+    /// Replaces bodies and joint terms with an identified set, whose names must be this arm's
+    /// layout ([`crate::Regressor::layout`]).
+    pub fn apply_identified(
+        &mut self,
+        set: &pbt_model::IdentifiedSet,
+    ) -> Result<(), DynamicsError> {
+        let layout = crate::regressor::layout_of(&self.chain, self.host_dof);
+        let bad = |reason: String| DynamicsError::Identified {
+            modes: self.modes.to_string(),
+            reason,
+        };
+        if set.names.len() != layout.len() {
+            return Err(bad(format!(
+                "{} parameters; this arm has {} in {}",
+                set.names.len(),
+                layout.len(),
+                self.modes
+            )));
+        }
+        if let Some((i, (name, p))) = set
+            .names
+            .iter()
+            .zip(&layout)
+            .enumerate()
+            .find(|(_, (n, p))| **n != p.name)
+        {
+            return Err(bad(format!(
+                "parameter {i} is `{name}`, this arm's is `{}`",
+                p.name
+            )));
+        }
+        let inertial = layout.len() - 3 * self.dof();
+        self.set_inertial_parameters(&set.parameters[..inertial])?;
+        self.joint_terms = set.parameters[inertial..]
+            .chunks(3)
+            .map(|c| crate::JointTerms {
+                armature: c[0],
+                viscous: c[1],
+                coulomb: c[2],
+            })
+            .collect();
+        self.identified = true;
+        Ok(())
+    }
+
+    /// Armature and friction per joint (zero unless identified); the rigid-body methods leave
+    /// them out, a feed-forward adds [`crate::JointTerms::torque`].
+    pub fn joint_terms(&self) -> &[crate::JointTerms] {
+        &self.joint_terms
+    }
+
+    /// Whether identified parameters replaced the mass model.
+    pub fn is_identified(&self) -> bool {
+        self.identified
     }
 
     /// Number of coordinates (length of q).
@@ -129,7 +202,7 @@ impl Dynamics {
         }
     }
 
-    fn base(&self, with_gravity: bool) -> Mot {
+    pub(crate) fn base(&self, with_gravity: bool) -> Mot {
         Mot {
             w: V3::zeros(),
             dw: V3::zeros(),

@@ -62,6 +62,14 @@ pub enum DynamicsError {
         /// Units of the arm.
         units: usize,
     },
+    /// An identified parameter set that does not fit this arm in this mode string.
+    #[error("identified parameters for {modes}: {reason}")]
+    Identified {
+        /// The mode string.
+        modes: String,
+        /// What does not fit.
+        reason: String,
+    },
     /// A time step that is not positive and finite, or another bad parameter.
     #[error("invalid {what}: {value}")]
     Invalid {

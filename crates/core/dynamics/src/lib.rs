@@ -33,6 +33,7 @@ mod feasibility;
 mod integrate;
 mod model;
 mod motor;
+mod regressor;
 
 pub use dynamics::{BaseMotion, Dynamics, Energy, GRAVITY};
 pub use error::DynamicsError;
@@ -42,3 +43,4 @@ pub use feasibility::{
 };
 pub use integrate::{Integrator, IntegratorParseError, Simulator};
 pub use motor::{MotorInfo, MotorMap, MotorRole};
+pub use regressor::{JointTerms, Parameter, ParameterKind, Regressor};

@@ -157,6 +157,8 @@ pub(crate) struct Link {
 pub(crate) struct Chain {
     pub links: Vec<Link>,
     pub dof: usize,
+    /// The end effector in the last link's frame (where a payload sits).
+    pub tool: V3,
 }
 
 fn tz(d: f64) -> V3 {
@@ -280,17 +282,22 @@ impl Chain {
             debug_assert_eq!(links.len(), base + 2);
             next_r = None;
         }
-        // Payload: a point mass at the end effector, carried by the last link.
-        if spec.payload != 0.0 {
-            let at = next_p + tz(spec.tool_offset);
-            if let Some(last) = links.last_mut() {
-                last.body
-                    .add(&Inertia::from_body(&Body::point(spec.payload, at)));
-            }
-        }
-        Ok(Chain {
+        let mut chain = Chain {
             links,
             dof: spec.dof(),
-        })
+            tool: next_p + tz(spec.tool_offset),
+        };
+        chain.add_payload(spec.payload);
+        Ok(chain)
+    }
+
+    /// Adds a point mass at the end effector, carried by the last link.
+    pub fn add_payload(&mut self, mass: f64) {
+        if mass != 0.0 {
+            let at = self.tool;
+            if let Some(last) = self.links.last_mut() {
+                last.body.add(&Inertia::from_body(&Body::point(mass, at)));
+            }
+        }
     }
 }

@@ -4,22 +4,10 @@
 
 mod common;
 
-use common::{all_modes, arm, max_abs_diff, modes, random_state, ur5_arm};
+use common::{arm, cases, max_abs_diff, modes, random_state, ur5_arm};
 use pbt_dynamics::{Dynamics, DynamicsError};
 use pbt_model::sampling::SplitMix64;
-use pbt_model::{ArmSpec, Mode, ModeString};
-
-/// Arms to check: 1–3 units in every mode string, and the UR5 with one and two small units.
-fn cases() -> Vec<(ArmSpec, ModeString)> {
-    let mut out = Vec::new();
-    for m in all_modes(3) {
-        out.push((arm(m.len(), 1.5), m));
-    }
-    for m in all_modes(2) {
-        out.push((ur5_arm(m.len(), 0.3), m));
-    }
-    out
-}
+use pbt_model::{Mode, ModeString};
 
 /// τ from the Euler–Lagrange equations, every derivative of T and U by finite differences.
 fn euler_lagrange(d: &Dynamics, q: &[f64], v: &[f64], a: &[f64]) -> Vec<f64> {

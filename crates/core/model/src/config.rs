@@ -90,6 +90,7 @@ struct RawArm {
     #[serde(default)]
     plugin_dirs: Vec<PathBuf>,
     scene: Option<String>,
+    identified: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize)]
@@ -272,6 +273,19 @@ impl Builder<'_> {
         let base = self.path.parent().unwrap_or(Path::new("."));
         spec.plugin_dirs = raw.plugin_dirs.iter().map(|d| base.join(d)).collect();
         spec.scene = raw.scene.map(|s| scene_relative_to(&s, base));
+        if let Some(file) = raw.identified {
+            let path = crate::identified::identified_path(file.get_ref(), base);
+            spec.identified = crate::identified::load_identified(&path).map_err(|e| match e {
+                ConfigError::Io { source, .. } => self.invalid(
+                    Some(file.span()),
+                    None,
+                    "identified",
+                    format!("cannot read {}: {source}", path.display()),
+                ),
+                other => other,
+            })?;
+            spec.identified_source = Some(path);
+        }
         for (name, mut m) in raw.motor_specs {
             m.name.clone_from(&name);
             for (field, v) in [
@@ -865,5 +879,57 @@ units = [
         let e =
             err("units = [{ size = \"large\", driver = { plugin = \"sim\", swaps = \"yes\" } }]");
         assert!(e.contains("swaps") || e.contains("bool"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod identified_tests {
+    use crate::{identified_text, load, IdentifiedSet};
+
+    #[test]
+    fn an_identified_overlay_is_read_relative_to_the_config_and_bad_ones_are_named() {
+        let dir = std::env::temp_dir().join(format!("pbt-identified-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let set = IdentifiedSet {
+            modes: "BB".parse().unwrap(),
+            names: vec!["a".into(), "b".into()],
+            parameters: vec![1.0, -2.5],
+        };
+        std::fs::write(
+            dir.join("id.toml"),
+            identified_text(std::slice::from_ref(&set), "test"),
+        )
+        .unwrap();
+        let arm = |identified: &str| {
+            std::fs::write(
+                dir.join("arm.toml"),
+                format!("units = [{{ size = \"large\" }}, {{ size = \"medium\" }}]\nidentified = \"{identified}\"\n"),
+            )
+            .unwrap();
+            load(dir.join("arm.toml"))
+        };
+        let spec = arm("id.toml").unwrap();
+        assert_eq!(spec.identified, vec![set]);
+        assert_eq!(spec.identified_source, Some(dir.join("id.toml")));
+        let err = arm("missing.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("arm.toml:2")
+                && err.contains("field `identified`")
+                && err.contains("missing.toml"),
+            "{err}"
+        );
+        std::fs::write(
+            dir.join("id.toml"),
+            "[[set]]\nmodes = \"BB\"\nnames = [\"a\"]\nparameters = [1.0, 2.0]\n",
+        )
+        .unwrap();
+        let err = arm("id.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("id.toml")
+                && err.contains("set[0].parameters")
+                && err.contains("2 values for 1 names"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

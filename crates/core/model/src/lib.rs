@@ -13,6 +13,7 @@
 pub mod clock;
 mod config;
 mod drive;
+mod identified;
 pub mod mass;
 mod mode;
 mod motor;
@@ -27,6 +28,7 @@ pub use config::{
 pub use drive::{
     fault, wrap_angle, Transmission, CLUTCH_TOLERANCE_RAD, MAX_MOTORS, PAIR_TOLERANCE_RAD,
 };
+pub use identified::{identified_text, load_identified, IdentifiedSet};
 pub use mode::{Mode, ModeString, ModeStringError, MAX_UNITS};
 pub use motor::{MotorRef, MotorSpec, UnitMotors};
 pub use size::{Size, SizePreset};

@@ -238,6 +238,12 @@ pub struct ArmSpec {
     /// scene file (relative ones resolved against the config file's directory); the planner
     /// plans around it and the logger draws it. `None`: free space.
     pub scene: Option<String>,
+    /// `identified`: dynamics identified per mode string (`pbt identify`'s overlay file, its
+    /// path relative to the config); a dynamics built for one of them uses it instead of the
+    /// mass model.
+    pub identified: Vec<crate::IdentifiedSet>,
+    /// The overlay file they came from.
+    pub identified_source: Option<PathBuf>,
     /// File it was read from.
     pub source: Option<PathBuf>,
 }
@@ -267,8 +273,64 @@ impl ArmSpec {
             launch: toml::Table::new(),
             plugin_dirs: Vec::new(),
             scene: None,
+            identified: Vec::new(),
+            identified_source: None,
             source: None,
         }
+    }
+
+    /// This arm with the mass model of `truth`, another config of the same arm (same units,
+    /// geometry and host): its units' masses, splits and radii, payload, host link masses,
+    /// identified parameters, and its `sim` drivers' settings (friction, noise). A simulated
+    /// world can so run an arm that differs from the one every other process models.
+    pub fn with_masses_of(&self, truth: &ArmSpec) -> Result<ArmSpec, String> {
+        if truth.units.len() != self.units.len() {
+            return Err(format!(
+                "{} units, the arm has {}",
+                truth.units.len(),
+                self.units.len()
+            ));
+        }
+        let mut out = self.clone();
+        for (i, (u, t)) in out.units.iter_mut().zip(&truth.units).enumerate() {
+            if (u.l - t.l).abs() > 1e-12 || (u.t - t.t).abs() > 1e-12 {
+                return Err(format!(
+                    "unit {}: l {} and t {} differ from the arm's {} and {} (only masses may)",
+                    i + 1,
+                    t.l,
+                    t.t,
+                    u.l,
+                    u.t
+                ));
+            }
+            u.mass = t.mass;
+            u.mass_split = t.mass_split;
+            u.radius = t.radius;
+            if u.driver.plugin == "sim" && t.driver.plugin == "sim" {
+                u.driver.config = t.driver.config.clone();
+            }
+        }
+        match (&mut out.host, &truth.host) {
+            (Some(h), Some(t)) => {
+                if h.dh != t.dh || h.mount != t.mount {
+                    return Err("the host arm's kinematics differ from the arm's".into());
+                }
+                h.masses = t.masses;
+                h.coms = t.coms;
+            }
+            (None, None) => {}
+            _ => return Err("one has a host arm, the other not".into()),
+        }
+        if (out.tool_offset - truth.tool_offset).abs() > 1e-12 {
+            return Err(format!(
+                "tool_offset {} differs from the arm's {}",
+                truth.tool_offset, out.tool_offset
+            ));
+        }
+        out.payload = truth.payload;
+        out.identified = truth.identified.clone();
+        out.identified_source = truth.identified_source.clone();
+        Ok(out)
     }
 
     /// The paper's two-module arm: a large unit at the base, a medium unit above.

@@ -91,6 +91,12 @@ pub struct MotorSim {
     pub command: Setpoint,
     /// True when the current limit cut the torque in the last substep.
     pub saturated: bool,
+    /// Sum and count of the loop torques since [`MotorSim::begin_step`]: a reading reports
+    /// their mean, as a drive reports its current averaged over the control period (the
+    /// last substep's alone is biased: after each setpoint step the error, and with it the
+    /// torque, falls while the motor catches up, by an amount that grows with the speed).
+    torque_sum: f64,
+    torque_n: u32,
     heat_per_a2: f64,
     cooling_s: f64,
 }
@@ -130,6 +136,8 @@ impl MotorSim {
             temperature: AMBIENT_C,
             command: Setpoint::default(),
             saturated: false,
+            torque_sum: 0.0,
+            torque_n: 0,
             heat_per_a2: (60.0 - AMBIENT_C) / (rated_a * rated_a) / s.thermal_time_constant_s,
             cooling_s: s.thermal_time_constant_s,
         }
@@ -174,7 +182,25 @@ impl MotorSim {
         let t = raw.clamp(-limit, limit);
         self.saturated = (raw - t).abs() > 1e-9;
         self.torque = t;
+        self.torque_sum += t;
+        self.torque_n += 1;
         t
+    }
+
+    /// Starts a new reporting period (a world step): the next reading averages the loop
+    /// torques from here.
+    pub fn begin_step(&mut self) {
+        self.torque_sum = 0.0;
+        self.torque_n = 0;
+    }
+
+    /// The loop torque averaged since [`MotorSim::begin_step`] (the last one when no loop ran).
+    pub fn mean_torque(&self) -> f64 {
+        if self.torque_n == 0 {
+            self.torque
+        } else {
+            self.torque_sum / f64::from(self.torque_n)
+        }
     }
 
     /// Advances the thermal model by `h` `[s]`.
@@ -202,8 +228,8 @@ impl MotorSim {
         Reading {
             position_rad: q + noise.position_rad * rng.gaussian(),
             velocity_rad_s: self.velocity + noise.velocity_rad_s * rng.gaussian(),
-            torque_nm: self.torque,
-            current_a: self.torque / self.kt + noise.current_a * rng.gaussian(),
+            torque_nm: self.mean_torque(),
+            current_a: self.mean_torque() / self.kt + noise.current_a * rng.gaussian(),
             temperature_c: self.temperature,
             fault_flags,
             enabled: self.command.mode != MotorMode::Off,

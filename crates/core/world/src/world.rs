@@ -617,6 +617,14 @@ impl World {
         let h_max = 1e-3 / f64::from(self.options.substeps_per_ms);
         let n = (dt / h_max).ceil().max(1.0);
         let h = dt / n;
+        for m in self.host.iter_mut() {
+            m.begin_step();
+        }
+        for module in self.modules.iter_mut() {
+            for m in module.motors.iter_mut() {
+                m.begin_step();
+            }
+        }
         for _ in 0..n as u64 {
             self.substep(h)?;
         }

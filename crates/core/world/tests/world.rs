@@ -576,3 +576,53 @@ fn setpoints_a_motor_cannot_follow_are_refused_and_the_arm_keeps_holding() {
     assert!(w.q()[0].abs() < 1e-6, "φ₁ held: {}", w.q()[0]);
     assert!(w.command_gripper(f64::INFINITY).is_err());
 }
+
+/// What a motor reports balances the rigid-body equation of its joint, with its own rotor
+/// inertia and friction: `τ_m = ID(q, q̇, q̈)_φ + J q̈ + f q̇` along a tracked motion, read once
+/// per 1 ms step as a driver reads it (the torque averaged over the step's substeps: the last
+/// substep's alone falls short by about 0.3 N·m per rad/s here, since the error after each
+/// setpoint step shrinks within the step).
+#[test]
+fn a_motors_reported_torque_balances_its_joints_dynamics_with_its_friction_and_rotor() {
+    let spec = two_units("BB", [0.0, 0.3, 0.0, 0.4]);
+    let mut settings = Settings::default();
+    settings.motor.friction_nm_s_per_rad = 0.2;
+    settings.motor.rotor_inertia_kgm2 = 0.03;
+    let mut w = World::new(
+        &spec,
+        &[settings.clone(), settings],
+        WorldOptions::default(),
+    )
+    .unwrap();
+    let d = Dynamics::new(&spec, &spec.modes).unwrap();
+    let base = w.module(1).unwrap().base;
+    let mut r = pbt_world::ModuleReading::default();
+    let mut prev = w.qd().to_vec();
+    let (mut worst, mut sum, mut count): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    for step in 0..6000 {
+        let t = step as f64 * 1e-3;
+        let mut sp = setpoints_of(&w, 1);
+        sp[base] = Setpoint {
+            mode: MotorMode::Position,
+            position_rad: 0.8 * (1.3 * t).sin(),
+            velocity_rad_s: 0.8 * 1.3 * (1.3 * t).cos(),
+            ..Setpoint::default()
+        };
+        w.command_module(1, &sp, ClutchRequest::Keep).unwrap();
+        w.step(1e-3).unwrap();
+        w.read_module(1, &mut r).unwrap();
+        let qd = w.qd().to_vec();
+        let qdd: Vec<f64> = qd.iter().zip(&prev).map(|(a, b)| (a - b) / 1e-3).collect();
+        prev.clone_from(&qd);
+        if step > 500 {
+            let tau = d.inverse_dynamics(w.q(), &qd, &qdd).unwrap();
+            let e = r.motors[base].torque_nm - tau[0] - 0.03 * qdd[0] - 0.2 * qd[0];
+            worst = worst.max(e.abs());
+            sum += e * e;
+            count += 1.0;
+        }
+    }
+    // The motion's torque is about 0.3 N·m; a reading of the last substep missed by 0.2.
+    assert!((sum / count).sqrt() < 0.005, "rms {}", (sum / count).sqrt());
+    assert!(worst < 0.02, "worst {worst}");
+}

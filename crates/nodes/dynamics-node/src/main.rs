@@ -112,7 +112,11 @@ fn run(args: Args) -> Result<()> {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::hash_map::Entry::Vacant(e) => e.insert(Dynamics::new(&spec, &modes)?),
         };
-        let tau = model.inverse_dynamics(q, &qd, &qdd)?;
+        let mut tau = model.inverse_dynamics(q, &qd, &qdd)?;
+        // Identified armature and friction (zero with the mass model).
+        for (j, t) in model.joint_terms().iter().enumerate() {
+            tau[j] += t.torque(qd[j], qdd[j]);
+        }
         let motor_tau = map.motor_torques(&modes, &tau)?;
         let mut out = DynamicsOutput {
             n_units: n as u8,

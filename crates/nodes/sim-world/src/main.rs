@@ -47,6 +47,11 @@ struct Args {
     /// each has had its turn, and starts only once all have joined.
     #[arg(long, value_delimiter = ',', requires = "lockstep")]
     participants: Vec<String>,
+    /// Simulate the masses of this config instead (`[launch] world_truth`): the same arm with
+    /// other masses, payload, identified parameters or sim settings, so that what the other
+    /// processes model differs from what the world does (identification, robustness tests).
+    #[arg(long)]
+    truth: Option<std::path::PathBuf>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -124,6 +129,12 @@ fn resume(node: &pbt_ipc::Node, ns: &pbt_msgs::Namespace, spec: &mut ArmSpec) ->
 
 fn run(args: Args) -> Result<()> {
     let (mut spec, ns) = args.node.load()?;
+    if let Some(path) = &args.truth {
+        let truth = pbt_model::load(path)?;
+        spec = spec
+            .with_masses_of(&truth)
+            .map_err(|e| anyhow::anyhow!("--truth {}: {e}", path.display()))?;
+    }
     anyhow::ensure!(
         args.rate.is_finite() && (10.0..=100_000.0).contains(&args.rate),
         "--rate must be 10 to 100000 steps per second, got {}",

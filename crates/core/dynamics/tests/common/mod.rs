@@ -66,3 +66,15 @@ pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max)
 }
+
+/// Arms to check: 1–3 units in every mode string, and the UR5 with one and two small units.
+pub fn cases() -> Vec<(ArmSpec, ModeString)> {
+    let mut out = Vec::new();
+    for m in all_modes(3) {
+        out.push((arm(m.len(), 1.5), m));
+    }
+    for m in all_modes(2) {
+        out.push((ur5_arm(m.len(), 0.3), m));
+    }
+    out
+}

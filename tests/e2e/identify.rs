@@ -1,0 +1,188 @@
+//! Identification end to end: a world whose arm is not the config's (masses changed, a 0.8 kg
+//! payload, more friction, sensor noise: `[launch] world_truth`) runs the excitation task
+//! (`excite` step), the launch records its IPC, and `pbt identify` gets the world's gravity
+//! and friction back from the recording; its overlay then drives the feed-forward.
+
+use pbt_dynamics::Dynamics;
+use pbt_test_support::{bin_dir, namespace, output_in_slot, root, shm_files, Launcher};
+use std::process::Command;
+
+/// The two-module arm with the identification task (copied beside it) and its scene by
+/// absolute path.
+fn arm_config(dir: &std::path::Path, extra_launch: &str) -> std::path::PathBuf {
+    let configs = root().join("configs");
+    std::fs::copy(
+        configs.join("tasks/excitation_bb.toml"),
+        dir.join("excitation_bb.toml"),
+    )
+    .unwrap();
+    std::fs::copy(
+        configs.join("tasks/identify_two_module.toml"),
+        dir.join("identify.toml"),
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(configs.join("two_module_arm.toml"))
+        .unwrap()
+        .replace("\"scenes/", &format!("\"{}/scenes/", configs.display()))
+        .replace(
+            "task = \"tasks/two_module_demo.toml\"",
+            &format!("task = \"identify.toml\"\n{extra_launch}"),
+        );
+    let path = dir.join("arm.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// What the world runs: unit 1 heavier (6 kg, another split), unit 2 lighter (1.8 kg), a
+/// 0.8 kg payload, θ₁'s joint friction 0.8 (not 0.5), unit 2's motors' friction 0.3 (not
+/// 0.2), and noise on every encoder, velocity and current.
+const TRUTH_UNITS: &str = "units = [{ size = \"large\", mass = 6.0, mass_split = [0.45, 0.3, 0.25], driver = { plugin = \"sim\", config = { joint_friction_nm_s_per_rad = 0.8, noise = { position_rad = 1e-4, velocity_rad_s = 2e-3, current_a = 0.02 } } } }, { size = \"medium\", mass = 1.8, driver = { plugin = \"sim\", config = { motor = { friction_nm_s_per_rad = 0.3 }, noise = { position_rad = 1e-4, velocity_rad_s = 2e-3, current_a = 0.02 } } } }]\npayload = 0.8";
+
+fn truth_config(dir: &std::path::Path) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(root().join("configs/two_module_arm.toml")).unwrap();
+    let head = text.split("[launch]").next().unwrap();
+    let text = head
+        .replace(
+            "units = [{ size = \"large\" }, { size = \"medium\" }]",
+            TRUTH_UNITS,
+        )
+        .replace("scene = \"scenes/demo.toml\"", "");
+    assert!(text.contains("payload = 0.8"), "{text}");
+    let path = dir.join("truth.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
+    let ns = namespace("identify");
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let truth = truth_config(&dir);
+    let cfg = arm_config(&dir, "world_truth = \"truth.toml\"");
+    let mcap = dir.join("run.mcap");
+    let mut l = Launcher::start_alone(
+        cfg.to_str().unwrap(),
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--record-ipc",
+            mcap.to_str().unwrap(),
+        ],
+    );
+    let (code, out) = l.finish();
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("task: 5/5 steps"), "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+    let overlay = dir.join("identified.toml");
+    let o = output_in_slot(
+        Command::new(bin_dir().join("pbt"))
+            .arg("identify")
+            .arg(&mcap)
+            .arg("-c")
+            .arg(&cfg)
+            .args(["--modes", "BB", "--stride", "2", "--json", "-o"])
+            .arg(&overlay),
+    )
+    .unwrap();
+    let said = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(&said).unwrap();
+    assert!(v["samples"].as_u64().unwrap() > 10_000, "{said}");
+    // The identified arm, as every process reads it: the config with the overlay.
+    let modes = "BB".parse().unwrap();
+    let cfg_text = std::fs::read_to_string(&cfg).unwrap().replace(
+        "scene = ",
+        &format!("identified = \"{}\"\nscene = ", overlay.display()),
+    );
+    let with_overlay = dir.join("arm_identified.toml");
+    std::fs::write(&with_overlay, cfg_text).unwrap();
+    let identified = pbt_model::load(&with_overlay).unwrap();
+    let d_id = Dynamics::new(&identified, &modes).unwrap();
+    assert!(d_id.is_identified());
+    let d_truth = Dynamics::new(&pbt_model::load(&truth).unwrap(), &modes).unwrap();
+    let d_model = Dynamics::new(&pbt_model::load(&cfg).unwrap(), &modes).unwrap();
+    // Gravity (masses, first moments, the payload): within 3 % of the world's (of each θ
+    // joint's largest holding torque over the excitation's range), where the config's model
+    // is 20–60 % off.
+    let qs = [
+        [0.0, 0.6, 0.0, 0.8],
+        [0.5, -0.9, 1.0, 0.4],
+        [-1.0, 1.2, -0.5, -1.0],
+        [2.0, 0.3, 0.3, 1.4],
+        [0.0, 1.5, 0.0, -0.2],
+    ];
+    let g = |d: &Dynamics| -> Vec<Vec<f64>> {
+        qs.iter().map(|q| d.gravity_torques(q).unwrap()).collect()
+    };
+    let (g_id, g_truth, g_model) = (g(&d_id), g(&d_truth), g(&d_model));
+    for j in [1, 3] {
+        let scale = g_truth.iter().map(|t| t[j].abs()).fold(0.0, f64::max);
+        let off = |g: &[Vec<f64>]| -> f64 {
+            g.iter()
+                .zip(&g_truth)
+                .map(|(a, b)| (a[j] - b[j]).abs())
+                .fold(0.0, f64::max)
+                / scale
+        };
+        let (id, model) = (off(&g_id), off(&g_model));
+        eprintln!(
+            "θ joint {j}: gravity off by {:.2} % (model {:.1} %) of {scale:.2} N·m",
+            id * 100.0,
+            model * 100.0
+        );
+        assert!(
+            id < 0.03,
+            "θ joint {j}: identified gravity off by {:.1} % of {scale:.2} N·m",
+            id * 100.0
+        );
+        assert!(
+            model > 0.15,
+            "θ joint {j}: the model was only {:.1} % off",
+            model * 100.0
+        );
+    }
+    // Viscous friction per joint (the world's motors and joints, through the transmissions):
+    // φ: the base motor's; θ: the joint's and each bending motor's, times r_rev².
+    let spec = pbt_model::load(&truth).unwrap();
+    let motors = [0.2, 0.3];
+    let joint_friction = [0.8, 0.5];
+    for (u, unit) in spec.units.iter().enumerate() {
+        let n_bend = unit.motors.bending.len() as f64;
+        let r = unit.r_rev;
+        let want = [motors[u], joint_friction[u] + n_bend * r * r * motors[u]];
+        for (k, w) in want.iter().enumerate() {
+            let j = 2 * u + k;
+            let got = d_id.joint_terms()[j].viscous;
+            let name = format!("{}{}: viscous", ["φ", "θ"][k], u + 1);
+            let sigma = v["base_parameters"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|p| p["name"] == name.as_str())
+                .and_then(|p| p["std"].as_f64())
+                .unwrap_or_else(|| panic!("no {name} in {said}"));
+            eprintln!("{name}: {got:.4} ± {sigma:.4}, the world's {w:.4}");
+            // θ: within 5 % (or 3 σ where the recording says it cannot tell that well). φ:
+            // within 20 % — its torques are small, and the simulated world's states are
+            // stamped when a driver read them, not when the world computed them, which adds
+            // noise to q̈ (measured: 9–17 % off).
+            let tolerance = if k == 1 {
+                (0.05 * w).max(3.0 * sigma)
+            } else {
+                0.2 * w
+            };
+            assert!(
+                (got - w).abs() < tolerance,
+                "{name}: {got} ± {sigma} vs the world's {w}"
+            );
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
