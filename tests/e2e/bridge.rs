@@ -4,20 +4,11 @@
 //! the arm nor a far reader.
 
 use pbt_mcap::Recording;
-use pbt_test_support::{bin_dir, namespace, root, shm_files, Launcher};
+use pbt_test_support::{bin_dir, free_port, namespace, root, shm_files, Launcher};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
-
-/// A TCP port nobody listens on now.
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// `pbt ARGS` on the far host.
 fn far(args: &[&str]) -> Command {

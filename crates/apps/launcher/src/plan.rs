@@ -90,6 +90,25 @@ pub(crate) fn rename_recording(spec: &mut ProcessSpec, restart: u32) {
     }
 }
 
+/// How to build a missing package.
+fn build_hint(pkg: &str) -> String {
+    format!("build it with `cargo build -p {pkg}` (or `cargo build --workspace`)")
+}
+
+/// `bin/name`, or why it is missing (with the command that builds it).
+fn built(bin: &Path, name: &str) -> Result<PathBuf, LaunchError> {
+    let program = bin.join(name);
+    if program.is_file() {
+        Ok(program)
+    } else {
+        Err(LaunchError::Missing {
+            what: format!("program {name}"),
+            path: program,
+            hint: build_hint(name),
+        })
+    }
+}
+
 /// The program and arguments of every process of the launch, after checking they exist.
 pub(crate) fn process_specs(
     spec: &ArmSpec,
@@ -98,21 +117,7 @@ pub(crate) fn process_specs(
     config: &Path,
     bin: &Path,
 ) -> Result<Vec<ProcessSpec>, LaunchError> {
-    let build_hint =
-        |pkg: &str| format!("build it with `cargo build -p {pkg}` (or `cargo build --workspace`)");
-    let program = |kind: ProcessKind| -> Result<PathBuf, LaunchError> {
-        let name = kind.program();
-        let p = bin.join(name);
-        if p.is_file() {
-            Ok(p)
-        } else {
-            Err(LaunchError::Missing {
-                what: format!("program {name}"),
-                path: p,
-                hint: build_hint(name),
-            })
-        }
-    };
+    let program = |kind: ProcessKind| built(bin, kind.program());
     let base = vec![
         "--config".to_string(),
         config.display().to_string(),
@@ -259,15 +264,7 @@ pub(crate) fn process_specs(
         }
     }
     if let Some(b) = &cfg.bridge {
-        let name = "pbt-bridge";
-        let program = bin.join(name);
-        if !program.is_file() {
-            return Err(LaunchError::Missing {
-                what: format!("program {name}"),
-                path: program,
-                hint: build_hint(name),
-            });
-        }
+        let program = built(bin, "pbt-bridge")?;
         let mut args = base.clone();
         for (flag, values) in [
             ("--listen", &b.listen),
@@ -289,15 +286,7 @@ pub(crate) fn process_specs(
         });
     }
     if let Some(path) = &cfg.record_ipc {
-        let name = "pbt-recorder";
-        let program = bin.join(name);
-        if !program.is_file() {
-            return Err(LaunchError::Missing {
-                what: format!("program {name}"),
-                path: program,
-                hint: build_hint(name),
-            });
-        }
+        let program = built(bin, "pbt-recorder")?;
         let mut args = base.clone();
         // At normal priority: under SCHED_FIFO its polls in a debug build took the CPU the
         // kinematics, dynamics and planner of every launch on the machine needed (a CI run:

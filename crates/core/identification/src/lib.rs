@@ -24,7 +24,7 @@ pub use error::IdentError;
 pub use excite::{
     optimise, trajectory_condition, Accept, Excitation, ExcitationFile, Fourier, Limits, Search,
 };
-pub use filter::{derivative, retime, Butterworth};
+pub use filter::{derivative, Butterworth};
 pub use payload::{payload, PayloadEstimate};
 pub use solve::{
     condition, identify, identify_stack, stack, Identification, Options, Prepared, Recording, Stack,

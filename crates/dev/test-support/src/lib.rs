@@ -8,8 +8,8 @@ pub mod pinocchio;
 pub mod process;
 
 pub use process::{
-    alive, bin_dir, kill9, load_slot, namespace, output_in_slot, shm_files, term, Launcher,
-    LoadSlot,
+    alive, bin_dir, free_port, kill9, load_slot, namespace, output_in_slot, shm_files, term,
+    Launcher, LoadSlot,
 };
 
 use std::path::PathBuf;

@@ -26,6 +26,14 @@ pub fn bin_dir() -> PathBuf {
     dir
 }
 
+/// A loopback TCP port nobody listens on now (for a test's Zenoh endpoints).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free loopback port")
+        .port()
+}
+
 /// A namespace no other test (or run) uses.
 pub fn namespace(tag: &str) -> String {
     format!("e2e-{tag}-{}", std::process::id())

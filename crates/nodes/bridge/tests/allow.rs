@@ -5,7 +5,7 @@
 use pbt_ipc::Node;
 use pbt_mcap::McapWriter;
 use pbt_msgs::{ModuleCommand, ModuleState, Namespace};
-use pbt_test_support::{bin_dir, namespace, shm_files};
+use pbt_test_support::{bin_dir, free_port, namespace, shm_files};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -16,14 +16,6 @@ impl Drop for Kid {
         pbt_test_support::term(self.0.id());
         let _ = self.0.wait();
     }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// The two bridges of `ns` (the far one on host `far`), both with `allow`, logging verbosely
