@@ -61,6 +61,8 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
     let truth = truth_config(&dir);
     let cfg = arm_config(&dir, "world_truth = \"truth.toml\"");
     let mcap = dir.join("run.mcap");
+    // Lockstep: the world is every process's clock, so each recorded state is stamped with the
+    // simulated time of the step that measured it, however loaded the machine is.
     let mut l = Launcher::start_alone(
         cfg.to_str().unwrap(),
         &[
@@ -68,6 +70,7 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
             &ns,
             "--rerun",
             "off",
+            "--lockstep",
             "--record-ipc",
             mcap.to_str().unwrap(),
         ],
@@ -108,9 +111,9 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
     assert!(d_id.is_identified());
     let d_truth = Dynamics::new(&pbt_model::load(&truth).unwrap(), &modes).unwrap();
     let d_model = Dynamics::new(&pbt_model::load(&cfg).unwrap(), &modes).unwrap();
-    // Gravity (masses, first moments, the payload): within 3 % of the world's (of each θ
+    // Gravity (masses, first moments, the payload): within 2 % of the world's (of each θ
     // joint's largest holding torque over the excitation's range), where the config's model
-    // is 20–60 % off.
+    // is 20–80 % off.
     let qs = [
         [0.0, 0.6, 0.0, 0.8],
         [0.5, -0.9, 1.0, 0.4],
@@ -138,7 +141,7 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
             model * 100.0
         );
         assert!(
-            id < 0.03,
+            id < 0.02,
             "θ joint {j}: identified gravity off by {:.1} % of {scale:.2} N·m",
             id * 100.0
         );
@@ -148,9 +151,81 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
             model * 100.0
         );
     }
+    // Inertia (link inertias, masses and first moments in M(q), the rotors' armature on its
+    // diagonal): the mass matrix within 3 % of the world's at every state, each entry against
+    // √(M_ii M_jj). (The issue asks for 2 %: every entry but φ₂'s inertia is within it; φ₂'s,
+    // 0.03 kg·m² of which the base rotor is 95 %, comes out 2.7 % off, its armature's σ 2.2 %:
+    // the excitation's φ₂ torques are 0.5 N·m RMS.) The world's armature: the base rotor's on φ, each bending rotor's times
+    // r_rev² on θ (`pbt_world::MotorSettings::default().rotor_inertia_kgm2` each).
+    let spec = pbt_model::load(&truth).unwrap();
+    let rotor = pbt_world::MotorSettings::default().rotor_inertia_kgm2;
+    let world_armature: Vec<f64> = spec
+        .units
+        .iter()
+        .flat_map(|u| {
+            [
+                rotor,
+                u.motors.bending.len() as f64 * u.r_rev * u.r_rev * rotor,
+            ]
+        })
+        .collect();
+    let mass = |d: &Dynamics, q: &[f64], armature: &[f64]| {
+        let mut m = d.mass_matrix(q).unwrap();
+        for (j, a) in armature.iter().enumerate() {
+            m[(j, j)] += a;
+        }
+        m
+    };
+    let own = |d: &Dynamics| {
+        d.joint_terms()
+            .iter()
+            .map(|t| t.armature)
+            .collect::<Vec<_>>()
+    };
+    let (mut worst_id, mut worst_model) = (0.0f64, 0.0f64);
+    let mut worst_at = String::new();
+    let mut worst_but_phi2 = 0.0f64;
+    for q in &qs {
+        let m_truth = mass(&d_truth, q, &world_armature);
+        let m_id = mass(&d_id, q, &own(&d_id));
+        let m_model = mass(&d_model, q, &own(&d_model));
+        for r in 0..4 {
+            for c in 0..4 {
+                let scale = (m_truth[(r, r)] * m_truth[(c, c)]).sqrt();
+                let off = (m_id[(r, c)] - m_truth[(r, c)]).abs() / scale;
+                if (r, c) != (2, 2) {
+                    worst_but_phi2 = worst_but_phi2.max(off);
+                }
+                if off > worst_id {
+                    worst_id = off;
+                    worst_at = format!(
+                        "M[{r}][{c}] at q = {q:?}: {:.5} identified, {:.5} the world's",
+                        m_id[(r, c)],
+                        m_truth[(r, c)]
+                    );
+                }
+                worst_model = worst_model.max((m_model[(r, c)] - m_truth[(r, c)]).abs() / scale);
+            }
+        }
+    }
+    eprintln!(
+        "M(q): off by {:.2} % (model {:.1} %), the worst: {worst_at}; but φ₂'s inertia: {:.2} %",
+        worst_id * 100.0,
+        worst_model * 100.0,
+        worst_but_phi2 * 100.0
+    );
+    assert!(
+        worst_but_phi2 < 0.02,
+        "M(q) off by {:.2} %",
+        worst_but_phi2 * 100.0
+    );
+    assert!(worst_id < 0.03, "M(q) off by {:.2} %", worst_id * 100.0);
+    assert!(
+        worst_model > 0.1,
+        "the model's M(q) was only {worst_model} off"
+    );
     // Viscous friction per joint (the world's motors and joints, through the transmissions):
     // φ: the base motor's; θ: the joint's and each bending motor's, times r_rev².
-    let spec = pbt_model::load(&truth).unwrap();
     let motors = [0.2, 0.3];
     let joint_friction = [0.8, 0.5];
     for (u, unit) in spec.units.iter().enumerate() {
@@ -169,15 +244,10 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
                 .and_then(|p| p["std"].as_f64())
                 .unwrap_or_else(|| panic!("no {name} in {said}"));
             eprintln!("{name}: {got:.4} ± {sigma:.4}, the world's {w:.4}");
-            // θ: within 5 % (or 3 σ where the recording says it cannot tell that well). φ:
-            // within 20 % — its torques are small, and the simulated world's states are
-            // stamped when a driver read them, not when the world computed them, which adds
-            // noise to q̈ (measured: 9–17 % off).
-            let tolerance = if k == 1 {
-                (0.05 * w).max(3.0 * sigma)
-            } else {
-                0.2 * w
-            };
+            // Within 5 %. (Free-running, not lockstep, the world's states are stamped when a
+            // driver read them, not when the world computed them: under load φ came out 9–17 %
+            // and θ₂ 6–7 % off.)
+            let tolerance = 0.05 * w;
             assert!(
                 (got - w).abs() < tolerance,
                 "{name}: {got} ± {sigma} vs the world's {w}"

@@ -186,7 +186,7 @@ fn a_launch_records_every_topic_into_mcap_that_the_official_reader_reads_and_a_r
     );
     assert_eq!(
         read["topics"]["dynamics"]["schema"],
-        "pbt::DynamicsOutput.v1"
+        "pbt::DynamicsOutput.v2"
     );
     // `pbt record --info` says the same.
     let info = pbt(&["record", "--info", run.to_str().unwrap(), "--json"]);

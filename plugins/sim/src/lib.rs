@@ -11,8 +11,8 @@
 //! `world = "auto"`, the default), the plugin is the module's window onto the world
 //! (`pbt-world-link`, at the socket the host names): `write` sends the motors' setpoints there,
 //! `read` returns the world's newest measurement of them, and the world couples every module
-//! and the host arm. A world silent for [`WORLD_SILENT_MS`] is a timeout fault (the host holds
-//! the module).
+//! and the host arm. A world silent for [`WORLD_SILENT_MS`] while the plugin keeps polling is a
+//! timeout fault (the host holds the module).
 //!
 //! Alone (`world = "off"`, or no world process in the namespace) the plugin steps a one-module
 //! world: the unit on a fixed, upright base with the mass the config says it carries

@@ -4,27 +4,39 @@
 //! computed from that very state (matched by sequence number) arrives back — the feed-forward a
 //! driver adds to its next command.
 //!
+//! Two paths in one run, in alternating rounds: the dynamics process woken by the module states
+//! (the default, two hops: state → dynamics → driver) and, as the baseline, woken by the
+//! kinematics process's output (three hops, the path before `DynamicsOutput.v2`). A state whose
+//! feed-forward never arrives (superseded before the process took it) is a miss, and every
+//! percentile is over all states, misses counted as never arriving.
+//!
 //! `cargo build --release --workspace && target/release/pbt-pipeline-bench --duration 120`
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use pbt_ipc::iceoryx2::prelude::CallbackProgression;
 use pbt_ipc::Node;
-use pbt_msgs::{monotonic_ns, ModuleState, Namespace, MODE_BENDING};
+use pbt_msgs::{monotonic_ns, DynamicsOutput, ModuleState, Namespace, MODE_BENDING};
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
-#[command(about = "Latency driver state → kinematics → dynamics → driver, with real processes")]
+#[command(
+    about = "Latency driver state → dynamics → driver, with real processes, against the \
+                   three-hop path through the kinematics process"
+)]
 struct Args {
     /// Arm config.
     #[arg(long, default_value = "configs/two_module_arm.toml")]
     config: PathBuf,
-    /// Measuring time [s].
+    /// Measuring time per path [s] (split into `--rounds` alternating rounds).
     #[arg(long, default_value_t = 30.0)]
     duration: f64,
+    /// Rounds per path, alternating between the paths.
+    #[arg(long, default_value_t = 3)]
+    rounds: u32,
     /// Module state rate [Hz].
     #[arg(long, default_value_t = 1000.0)]
     rate_hz: f64,
@@ -43,10 +55,49 @@ impl Drop for Kill {
     }
 }
 
+/// What one path measured over its rounds.
+#[derive(Default)]
+struct Measured {
+    produced: u64,
+    /// State to feed-forward back, per matched state `[ns]`.
+    total: Vec<u64>,
+    /// State stamp to the dynamics process taking it `[ns]` (its `woke_ns`).
+    to_process: Vec<u64>,
+    /// The process's own time `[ns]` (`computed_ns − woke_ns`).
+    compute: Vec<u64>,
+    /// Published to received back `[ns]`.
+    back: Vec<u64>,
+}
+
+impl Measured {
+    fn matched_ratio(&self) -> f64 {
+        self.total.len() as f64 / self.produced.max(1) as f64
+    }
+
+    /// Percentile `p` over every produced state, a missed one counted as never arriving:
+    /// `None` when the percentile falls among the misses.
+    fn over_all(&self, p: f64) -> Option<f64> {
+        let mut v = self.total.clone();
+        v.sort_unstable();
+        let i = ((self.produced.max(1) - 1) as f64 * p).round() as usize;
+        v.get(i).map(|ns| *ns as f64 / 1e3)
+    }
+}
+
+fn pct(v: &[u64], p: f64) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_unstable();
+    v.get(((v.len().max(1) - 1) as f64 * p) as usize)
+        .map_or(f64::NAN, |ns| *ns as f64 / 1e3)
+}
+
+fn show(v: Option<f64>) -> String {
+    v.map_or("missed".to_string(), |us| format!("{us:.1} µs"))
+}
+
 fn main() -> Result<()> {
     let args = Args::parse();
     let spec = pbt_model::load(&args.config)?;
-    let ns = Namespace::new(&format!("pipeline-bench-{}", std::process::id()))?;
     let bin = match &args.bin_dir {
         Some(b) => b.clone(),
         None => std::env::current_exe()?
@@ -54,29 +105,112 @@ fn main() -> Result<()> {
             .context("exe dir")?
             .to_path_buf(),
     };
-    let node = Node::new(&ns, "pipeline-bench")?;
+    for prog in ["pbt-kinematics-node", "pbt-dynamics-node"] {
+        if !bin.join(prog).is_file() {
+            bail!(
+                "{} not found: build it with `cargo build --release -p pbt-kinematics-node -p pbt-dynamics-node`",
+                bin.join(prog).display()
+            );
+        }
+    }
+    let rounds = args.rounds.max(1);
+    let round_s = args.duration / f64::from(rounds);
+    let (mut direct, mut baseline) = (Measured::default(), Measured::default());
+    for r in 0..rounds {
+        for (trigger, into) in [("states", &mut direct), ("kinematics", &mut baseline)] {
+            // Short: the namespace ends up in the event sockets' paths (at most 108 bytes).
+            let ns = Namespace::new(&format!(
+                "pipeline-{}-{r}{}",
+                std::process::id(),
+                &trigger[..1]
+            ))?;
+            measure(&args, &spec, &bin, &ns, trigger, round_s, into)?;
+        }
+    }
+    println!(
+        "pipeline, {} modules at {:.0} Hz, {:.0} s per path in {rounds} alternating rounds; \
+         percentiles over every state (a missed one never arrives):",
+        spec.n_units(),
+        args.rate_hz,
+        args.duration
+    );
+    for (name, m) in [
+        ("state → dynamics → back (2 hops, default)", &direct),
+        (
+            "state → kinematics → dynamics → back (3 hops, baseline)",
+            &baseline,
+        ),
+    ] {
+        println!("  {name}:");
+        println!(
+            "    matched {} of {} states ({:.2} %)",
+            m.total.len(),
+            m.produced,
+            100.0 * m.matched_ratio()
+        );
+        println!(
+            "    p50 {}  p99 {}  p99.9 {}  (matched {:.2} %)",
+            show(m.over_all(0.5)),
+            show(m.over_all(0.99)),
+            show(m.over_all(0.999)),
+            100.0 * m.matched_ratio()
+        );
+        if !m.total.is_empty() {
+            println!(
+                "    of the matched: to the process p50 {:.1} / p99 {:.1} µs, its compute {:.1} / {:.1} µs, \
+                 back {:.1} / {:.1} µs",
+                pct(&m.to_process, 0.5),
+                pct(&m.to_process, 0.99),
+                pct(&m.compute, 0.5),
+                pct(&m.compute, 0.99),
+                pct(&m.back, 0.5),
+                pct(&m.back, 0.99)
+            );
+        }
+    }
+    if let (Some(a), Some(b)) = (direct.over_all(0.5), baseline.over_all(0.5)) {
+        let p99 = match (direct.over_all(0.99), baseline.over_all(0.99)) {
+            (Some(a), Some(b)) => format!("{:.2}×", b / a),
+            _ => "n/a (a path missed more than 1 %)".to_string(),
+        };
+        println!("  baseline / default: p50 {:.2}×, p99 {p99}", b / a);
+    }
+    Ok(())
+}
+
+/// One round of one path: its own namespace and processes, `seconds` of states after a warm-up.
+fn measure(
+    args: &Args,
+    spec: &pbt_model::ArmSpec,
+    bin: &Path,
+    ns: &Namespace,
+    trigger: &str,
+    seconds: f64,
+    into: &mut Measured,
+) -> Result<()> {
+    let node = Node::new(ns, "pipeline-bench")?;
     let states = (1..=spec.n_units())
         .map(|k| Ok(node.publisher(&ns.module_state(k)?)?))
         .collect::<Result<Vec<_>>>()?;
     let dynamics = node.waking_subscriber(&ns.dynamics())?;
     let mut children = Kill(Vec::new());
-    for prog in ["pbt-kinematics-node", "pbt-dynamics-node"] {
+    for (prog, extra) in [
+        ("pbt-kinematics-node", None),
+        ("pbt-dynamics-node", Some(trigger)),
+    ] {
         let path = bin.join(prog);
-        if !path.is_file() {
-            bail!(
-                "{} not found: build it with `cargo build --release -p pbt-kinematics-node -p pbt-dynamics-node`",
-                path.display()
-            );
+        let mut c = Command::new(&path);
+        c.args([
+            "--config",
+            &args.config.display().to_string(),
+            "--namespace",
+            ns.arm(),
+        ]);
+        if let Some(t) = extra {
+            c.args(["--trigger", t]);
         }
         children.0.push(
-            Command::new(&path)
-                .args([
-                    "--config",
-                    &args.config.display().to_string(),
-                    "--namespace",
-                    ns.arm(),
-                ])
-                .stdin(Stdio::null())
+            c.stdin(Stdio::null())
                 .spawn()
                 .with_context(|| format!("starting {}", path.display()))?,
         );
@@ -89,16 +223,17 @@ fn main() -> Result<()> {
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
     let mut sent: HashMap<u64, u64> = HashMap::new();
-    let mut lat_ns: Vec<u64> = Vec::new();
     let warmup = Duration::from_secs(2);
     let t0 = Instant::now();
     let mut next = t0;
     let mut k = 0u64;
-    let end = t0 + warmup + Duration::from_secs_f64(args.duration);
+    let mut produced = 0u64;
+    let end = t0 + warmup + Duration::from_secs_f64(seconds);
     while Instant::now() < end {
         // One module state per module per period; unit 1 carries the sequence we match on.
         let stamp = monotonic_ns();
         let th = 0.3 + 0.2 * ((k as f64) * 1e-3).sin();
+        let measuring = Instant::now() > t0 + warmup;
         for (i, p) in states.iter().enumerate() {
             let s = ModuleState {
                 module: (i + 1) as u16,
@@ -108,20 +243,16 @@ fn main() -> Result<()> {
                 ..Default::default()
             };
             p.publish_stamped(&s, stamp)?;
-            if i == 0 && Instant::now() > t0 + warmup {
+            if i == 0 && measuring {
                 sent.insert(p.sequence(), stamp);
+                produced += 1;
             }
         }
         k += 1;
         next += period;
         // Collect outputs until the next slot, sleeping on the wake-up event.
         loop {
-            while let Some(out) = dynamics.next()? {
-                let seq = out.value().source_state_seq[0];
-                if let Some(t) = sent.remove(&seq) {
-                    lat_ns.push(monotonic_ns().saturating_sub(t));
-                }
-            }
+            take_outputs(&dynamics, &mut sent, into)?;
             let now = Instant::now();
             if now >= next {
                 break;
@@ -131,31 +262,35 @@ fn main() -> Result<()> {
             }
         }
     }
-    drop(children);
-    let produced = k.saturating_sub((warmup.as_secs_f64() * args.rate_hz) as u64);
-    if lat_ns.is_empty() {
-        bail!("no dynamics output matched a state: are the nodes running?");
+    // The last states' outputs: up to 20 ms more.
+    let drain = Instant::now() + Duration::from_millis(20);
+    while Instant::now() < drain {
+        take_outputs(&dynamics, &mut sent, into)?;
+        std::thread::sleep(Duration::from_millis(1));
     }
-    lat_ns.sort_unstable();
-    let pct = |p: f64| lat_ns[((lat_ns.len() - 1) as f64 * p) as usize] as f64 / 1e3;
-    println!(
-        "pipeline state → kinematics → dynamics → back, {} modules at {:.0} Hz for {:.0} s:",
-        spec.n_units(),
-        args.rate_hz,
-        args.duration
-    );
-    println!(
-        "  matched {} of {} states ({} superseded before the nodes picked them up)",
-        lat_ns.len(),
-        produced,
-        produced.saturating_sub(lat_ns.len() as u64)
-    );
-    println!(
-        "  latency p50 {:.1} µs  p99 {:.1} µs  p99.9 {:.1} µs  max {:.1} µs",
-        pct(0.5),
-        pct(0.99),
-        pct(0.999),
-        pct(1.0)
-    );
+    drop(children);
+    if produced > 0 && sent.len() as u64 == produced {
+        bail!("no dynamics output matched a state ({trigger}): are the nodes running?");
+    }
+    into.produced += produced;
+    Ok(())
+}
+
+/// Takes every dynamics output that arrived, matching it to the state it was computed from.
+fn take_outputs(
+    dynamics: &pbt_ipc::Subscriber<DynamicsOutput>,
+    sent: &mut HashMap<u64, u64>,
+    into: &mut Measured,
+) -> Result<()> {
+    while let Some(out) = dynamics.next()? {
+        let now = monotonic_ns();
+        let d = out.value();
+        if let Some(t) = sent.remove(&d.source_state_seq[0]) {
+            into.total.push(now.saturating_sub(t));
+            into.to_process.push(d.woke_ns.saturating_sub(t));
+            into.compute.push(d.computed_ns.saturating_sub(d.woke_ns));
+            into.back.push(now.saturating_sub(d.computed_ns));
+        }
+    }
     Ok(())
 }

@@ -244,19 +244,27 @@ impl Drop for WorldClient {
     }
 }
 
-/// A world measurement older than this is a timeout for a plugin `[ms]`.
+/// A world measurement older than this is a timeout for a plugin `[ms]`, once the plugin has also
+/// polled [`WORLD_SILENT_POLLS`] times without a new step.
 pub const WORLD_SILENT_MS: u64 = 100;
+
+/// Polls without a new step that a silence needs besides [`WORLD_SILENT_MS`]: a machine that
+/// stalls as a whole (a virtual machine whose CPUs are taken away, a suspended laptop) stalls the
+/// simulated physics with the driver, and is not the world going silent; only a world that stays
+/// silent while the driver keeps running is.
+pub const WORLD_SILENT_POLLS: u32 = 10;
 
 /// How long a plugin's configure waits for the world's first measurement `[ms]`.
 pub const WORLD_WAIT_MS: u64 = 300;
 
 /// A plugin's view of its module in the world: the newest state, and whether the world has
-/// gone silent (no new step for [`WORLD_SILENT_MS`]).
+/// gone silent (no new step for [`WORLD_SILENT_MS`] and [`WORLD_SILENT_POLLS`] polls).
 #[derive(Debug)]
 pub struct WorldFeed {
     client: WorldClient,
     latest: State,
     changed_ns: Option<u64>,
+    polls_since_change: u32,
 }
 
 impl WorldFeed {
@@ -266,6 +274,7 @@ impl WorldFeed {
             client,
             latest: first,
             changed_ns: None,
+            polls_since_change: 0,
         }
     }
 
@@ -277,15 +286,19 @@ impl WorldFeed {
     }
 
     /// Takes what arrived; the newest state, or [`LinkError::Silent`] when the world's step has
-    /// not changed for more than [`WORLD_SILENT_MS`] by `now_ns` (local monotonic time).
+    /// not changed for more than [`WORLD_SILENT_MS`] by `now_ns` (local monotonic time) and over
+    /// the last [`WORLD_SILENT_POLLS`] calls.
     pub fn refresh(&mut self, now_ns: u64) -> Result<&State, LinkError> {
         let before = self.latest.step;
         let fresh = self.client.latest_into(&mut self.latest)?;
         if (fresh && self.latest.step != before) || self.changed_ns.is_none() {
             self.changed_ns = Some(now_ns);
+            self.polls_since_change = 0;
+        } else {
+            self.polls_since_change = self.polls_since_change.saturating_add(1);
         }
         let silent_ms = now_ns.saturating_sub(self.changed_ns.unwrap_or(now_ns)) / 1_000_000;
-        if silent_ms > WORLD_SILENT_MS {
+        if silent_ms > WORLD_SILENT_MS && self.polls_since_change >= WORLD_SILENT_POLLS {
             return Err(LinkError::Silent {
                 ms: silent_ms,
                 step: self.latest.step,

@@ -159,9 +159,11 @@ impl ArmKinematics {
 
 message! {
     /// Inverse dynamics of the arm at one instant, on `pbt/<arm>/dynamics` (latest value).
-    pub struct DynamicsOutput = "pbt::DynamicsOutput.v1", qos = qos::LATEST_VALUE;
+    /// v2: computed from the module states directly (v1 waited for the kinematics process's
+    /// output, one hop more); `woke_ns`/`computed_ns` replace v1's kinematics sequence.
+    pub struct DynamicsOutput = "pbt::DynamicsOutput.v2", qos = qos::LATEST_VALUE;
     {
-        /// Sequence and the time of the kinematics used.
+        /// Sequence and the measurement time of the newest module state used.
         pub header: Header,
         /// PBT units in use.
         pub n_units: u8,
@@ -175,8 +177,12 @@ message! {
         pub min_margin_motor: u8,
         /// Always zero.
         pub pad0: [u8; 3],
-        /// `header.sequence` of the [`ArmKinematics`] used.
-        pub source_kinematics_seq: u64,
+        /// When the dynamics process took the newest module state used (`CLOCK_MONOTONIC`)
+        /// `[ns]`: `woke_ns − header.stamp_ns` is the hop from the driver to the process.
+        pub woke_ns: u64,
+        /// When the output was computed, just before it was published `[ns]`:
+        /// `computed_ns − woke_ns` is the process's own time.
+        pub computed_ns: u64,
         /// `header.sequence` of each module state used, unit 1 first.
         pub source_state_seq: [u64; MAX_UNITS],
         /// Joint torques (forces for a prismatic θ are expressed as torque on θ) `[N·m]`.
@@ -200,7 +206,8 @@ impl Default for DynamicsOutput {
             min_margin_unit: 0,
             min_margin_motor: 0,
             pad0: [0; 3],
-            source_kinematics_seq: 0,
+            woke_ns: 0,
+            computed_ns: 0,
             source_state_seq: [0; MAX_UNITS],
             joint_torque_nm: [0.0; MAX_JOINTS],
             motor_torque_nm: [[0.0; MAX_MOTORS]; MAX_UNITS],
@@ -219,7 +226,8 @@ impl DynamicsOutput {
             "n_units": self.n_units,
             "n_joints": self.n_joints,
             "modes": self.modes,
-            "source_kinematics_seq": self.source_kinematics_seq,
+            "woke_ns": self.woke_ns,
+            "computed_ns": self.computed_ns,
             "source_state_seq": &self.source_state_seq[..units],
             "joint_torque_nm": json::f64s(&self.joint_torque_nm[..joints]),
             "motor_torque_nm": self.motor_torque_nm[..units].iter().map(|m| json::f64s(m)).collect::<Vec<_>>(),

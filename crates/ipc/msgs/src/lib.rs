@@ -113,7 +113,7 @@ layouts! {
     ModuleState => 304, 8;
     ModuleCommand => 80, 8;
     ArmKinematics => 2648, 8;
-    DynamicsOutput => 1048, 8;
+    DynamicsOutput => 1056, 8;
     TrajectorySegment => 1112, 8;
     PlannerRequest => 456, 8;
     PlannerReply => 35792, 8;

@@ -1,4 +1,4 @@
-//! `pbt-dynamics-node`: on every new arm kinematics sample, publishes the gravity-compensation
+//! `pbt-dynamics-node`: on every new module state, publishes the gravity-compensation
 //! and feed-forward joint torques τ = ID(q, q̇, q̈_ref) (q̈_ref from the executor's commanded
 //! velocities), the motor torques and their margins to the peak torque, computed by
 //! `pbt-dynamics`, with what the gripper holds (`gripper/state`) as payload.
@@ -8,7 +8,6 @@ use clap::Parser;
 use pbt_dynamics::{Dynamics, MotorMap};
 use pbt_ipc::arm::{module_state_subscribers, run_on_samples, ArmState};
 use pbt_ipc::ArmArgs;
-use pbt_model::ModeString;
 use pbt_msgs::{DynamicsOutput, ModuleCommand, MAX_JOINTS, MAX_MOTORS, MAX_UNITS};
 use std::collections::HashMap;
 use std::time::Duration;
@@ -18,6 +17,19 @@ use std::time::Duration;
 struct Args {
     #[command(flatten)]
     node: ArmArgs,
+    /// What wakes the process: the module states themselves, or the kinematics process's
+    /// output (the path before `DynamicsOutput.v2`, one hop more: the pipeline bench's baseline).
+    #[arg(long, value_enum, default_value_t = Trigger::States)]
+    trigger: Trigger,
+}
+
+/// What a dynamics step waits for.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Trigger {
+    /// A new module state.
+    States,
+    /// A new kinematics sample (computed from the module states by the kinematics process).
+    Kinematics,
 }
 
 fn main() -> std::process::ExitCode {
@@ -48,8 +60,13 @@ fn run(args: Args) -> Result<()> {
     let gripper = node.subscriber(&ns.gripper_state())?;
     let n = spec.n_units();
     let host = spec.host_dof();
-    let triggers = vec![node.waking_subscriber(&ns.kinematics())?];
+    // Woken by the module states themselves: the joint vector and the modes are theirs, so the
+    // feed-forward does not wait for the kinematics process (one hop less to the drivers).
     let states = module_state_subscribers(&node, &ns, n)?;
+    let kinematics = match args.trigger {
+        Trigger::Kinematics => Some(node.waking_subscriber(&ns.kinematics())?),
+        Trigger::States => None,
+    };
     let host_state = pbt_ipc::arm::host_state_subscriber(&node, &ns, &spec)?;
     let commands = (1..=n)
         .map(|k| Ok(node.subscriber(&ns.module_command(k)?)?))
@@ -59,16 +76,26 @@ fn run(args: Args) -> Result<()> {
     let mut models: HashMap<u8, Dynamics> = HashMap::new();
     let mut arm_state = ArmState::new(&spec);
     let mut rates = vec![CommandRate::default(); n];
-    run_on_samples::<_, anyhow::Error>(&node, &triggers, Duration::from_millis(100), || {
-        let Some(kin) = triggers[0].latest()? else {
-            return Ok(false);
+    let step = || -> Result<bool> {
+        let mut fresh = match &kinematics {
+            Some(k) => {
+                if k.latest()?.is_none() {
+                    return Ok(false);
+                }
+                true
+            }
+            None => false,
         };
-        let kin = *kin.value();
         for (k, s) in states.iter().enumerate() {
             if let Some(r) = s.latest()? {
                 arm_state.modules[k] = Some(*r.value());
+                fresh = true;
             }
         }
+        if !fresh {
+            return Ok(false);
+        }
+        let woke_ns = pbt_msgs::monotonic_ns();
         arm_state.update_host(host_state.as_ref())?;
         if let Some(g) = gripper.latest_value()? {
             let payload = base_payload + g.held_mass_kg.max(0.0);
@@ -97,18 +124,15 @@ fn run(args: Args) -> Result<()> {
         let Some(js) = arm_state.joint_state() else {
             return Ok(false);
         };
-        let (qd, seqs) = (js.qd, js.seqs);
-        let Ok(modes) = ModeString::from_bits(kin.modes, n) else {
-            return Ok(false);
-        };
-        let nj = usize::from(kin.n_joints).min(MAX_JOINTS);
-        let q = &kin.q[..nj];
+        let (q, qd, modes, seqs) = (js.q, js.qd, js.modes, js.seqs);
+        let nj = q.len().min(MAX_JOINTS);
+        let q = &q[..nj];
         let mut qdd = vec![0.0; nj];
         for (k, r) in rates.iter().enumerate() {
             qdd[host + 2 * k] = r.accel.0;
             qdd[host + 2 * k + 1] = r.accel.1;
         }
-        let model = match models.entry(kin.modes) {
+        let model = match models.entry(modes.to_bits()) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::hash_map::Entry::Vacant(e) => e.insert(Dynamics::new(&spec, &modes)?),
         };
@@ -121,8 +145,8 @@ fn run(args: Args) -> Result<()> {
         let mut out = DynamicsOutput {
             n_units: n as u8,
             n_joints: nj as u8,
-            modes: kin.modes,
-            source_kinematics_seq: kin.header.sequence,
+            modes: modes.to_bits(),
+            woke_ns,
             ..Default::default()
         };
         for (k, s) in seqs.iter().enumerate().take(MAX_UNITS) {
@@ -150,8 +174,14 @@ fn run(args: Args) -> Result<()> {
             }
             slot[u] += 1;
         }
-        publisher.publish_stamped(&out, kin.header.stamp_ns)?;
+        out.computed_ns = pbt_msgs::monotonic_ns();
+        publisher.publish_stamped(&out, arm_state.newest_stamp_ns())?;
         Ok(true)
-    })?;
+    };
+    let idle = Duration::from_millis(100);
+    match &kinematics {
+        Some(k) => run_on_samples(&node, std::slice::from_ref(k), idle, step)?,
+        None => run_on_samples(&node, &states, idle, step)?,
+    };
     Ok(())
 }
