@@ -99,6 +99,103 @@ fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
 
+/// `[launch] wait` and `cpus`: the dynamics process spins on the last CPU (and so uses it
+/// whole), the kinematics process polls 300 µs after each step and sleeps when nothing comes;
+/// both pinned where the config says. Only the two processes run (no drivers: a spinning
+/// process on a 2-core VM takes the time a 1 kHz arm beside it needs).
+#[test]
+fn processes_wait_and_are_pinned_as_the_config_says() {
+    let ns = namespace("tuned");
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let configs = root().join("configs");
+    let last = std::thread::available_parallelism().map_or(1, |n| n.get()) - 1;
+    let text = std::fs::read_to_string(configs.join("two_module_arm.toml"))
+        .unwrap()
+        .replace("\"scenes/", &format!("\"{}/scenes/", configs.display()))
+        .replace("\"tasks/", &format!("\"{}/tasks/", configs.display()))
+        .replace(
+            "[launch]\n",
+            &format!(
+                "[launch]\nprocesses = [\"kinematics\", \"dynamics\"]\nwait = {{ dynamics = \"spin\", kinematics = \"hybrid:300\" }}\ncpus = {{ dynamics = [{last}], kinematics = [0] }}\n"
+            ),
+        );
+    let cfg = dir.join("tuned.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let mut l = Launcher::start_alone(
+        cfg.to_str().unwrap(),
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--idle",
+            "--duration",
+            "5",
+        ],
+    );
+    l.wait_for("all 2 processes ready");
+    let status = |pid: u32, key: &str| -> String {
+        std::fs::read_to_string(format!("/proc/{pid}/status"))
+            .unwrap()
+            .lines()
+            .find_map(|l| l.strip_prefix(key).map(|v| v.trim().to_string()))
+            .unwrap_or_default()
+    };
+    let cmdline = |pid: u32| -> String {
+        std::fs::read_to_string(format!("/proc/{pid}/cmdline"))
+            .unwrap()
+            .replace('\0', " ")
+    };
+    let cpu_seconds = |pid: u32| -> f64 {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+        let after = stat.rsplit_once(')').unwrap().1;
+        let f: Vec<f64> = after
+            .split_whitespace()
+            .map(|v| v.parse().unwrap_or(0.0))
+            .collect();
+        (f[11] + f[12]) / 100.0
+    };
+    let (dynamics, kinematics) = (l.ready_pid("dynamics"), l.ready_pid("kinematics"));
+    assert_eq!(status(dynamics, "Cpus_allowed_list:"), last.to_string());
+    assert_eq!(status(kinematics, "Cpus_allowed_list:"), "0");
+    assert!(
+        cmdline(dynamics).contains("--wait spin"),
+        "{}",
+        cmdline(dynamics)
+    );
+    assert!(cmdline(kinematics).contains("--wait hybrid:300"));
+    // No module states come: the spinning process polls all the time, the hybrid one polls
+    // 300 µs and then sleeps on the events (up to its 100 ms idle step).
+    let (d0, k0) = (cpu_seconds(dynamics), cpu_seconds(kinematics));
+    let t0 = std::time::Instant::now();
+    std::thread::sleep(Duration::from_secs(2));
+    let wall = t0.elapsed().as_secs_f64();
+    let (d_share, k_share) = (
+        (cpu_seconds(dynamics) - d0) / wall,
+        (cpu_seconds(kinematics) - k0) / wall,
+    );
+    eprintln!(
+        "idle: dynamics (spin) {:.0} % of a CPU, kinematics (hybrid:300) {:.0} %",
+        d_share * 100.0,
+        k_share * 100.0
+    );
+    assert!(
+        d_share > 0.5,
+        "spinning used {:.0} % of a CPU",
+        d_share * 100.0
+    );
+    assert!(
+        k_share < 0.1,
+        "hybrid used {:.0} % of a CPU",
+        k_share * 100.0
+    );
+    let (code, out) = l.finish();
+    assert_eq!(code, 0, "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// A task file naming a scene and a target by object name: the planner plans around the
 /// table's obstacles (switching modes), the arm gets there and back as measured.
 #[test]

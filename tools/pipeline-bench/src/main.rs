@@ -40,6 +40,10 @@ struct Args {
     /// Module state rate [Hz].
     #[arg(long, default_value_t = 1000.0)]
     rate_hz: f64,
+    /// Wait strategies of the dynamics process on the two-hop path, each measured as a path
+    /// of its own (`event`, `spin`, `hybrid[:µs]`); the baseline always sleeps on events.
+    #[arg(long, value_delimiter = ',', default_value = "event")]
+    wait: Vec<pbt_ipc::WaitStrategy>,
     /// Where the node programs are (default: beside this program).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -115,16 +119,22 @@ fn main() -> Result<()> {
     }
     let rounds = args.rounds.max(1);
     let round_s = args.duration / f64::from(rounds);
-    let (mut direct, mut baseline) = (Measured::default(), Measured::default());
+    // The paths: each wait strategy on the two-hop path, then the three-hop baseline.
+    let mut paths: Vec<(&str, pbt_ipc::WaitStrategy, Measured)> = args
+        .wait
+        .iter()
+        .map(|w| ("states", *w, Measured::default()))
+        .collect();
+    paths.push((
+        "kinematics",
+        pbt_ipc::WaitStrategy::Event,
+        Measured::default(),
+    ));
     for r in 0..rounds {
-        for (trigger, into) in [("states", &mut direct), ("kinematics", &mut baseline)] {
+        for (i, (trigger, wait, into)) in paths.iter_mut().enumerate() {
             // Short: the namespace ends up in the event sockets' paths (at most 108 bytes).
-            let ns = Namespace::new(&format!(
-                "pipeline-{}-{r}{}",
-                std::process::id(),
-                &trigger[..1]
-            ))?;
-            measure(&args, &spec, &bin, &ns, trigger, round_s, into)?;
+            let ns = Namespace::new(&format!("pipeline-{}-{r}-{i}", std::process::id()))?;
+            measure(&args, &spec, &bin, &ns, (trigger, *wait), round_s, into)?;
         }
     }
     println!(
@@ -134,13 +144,12 @@ fn main() -> Result<()> {
         args.rate_hz,
         args.duration
     );
-    for (name, m) in [
-        ("state → dynamics → back (2 hops, default)", &direct),
-        (
-            "state → kinematics → dynamics → back (3 hops, baseline)",
-            &baseline,
-        ),
-    ] {
+    for (trigger, wait, m) in &paths {
+        let name = if *trigger == "states" {
+            format!("state → dynamics → back (2 hops, --wait {wait})")
+        } else {
+            "state → kinematics → dynamics → back (3 hops, baseline, event)".to_string()
+        };
         println!("  {name}:");
         println!(
             "    matched {} of {} states ({:.2} %)",
@@ -168,12 +177,18 @@ fn main() -> Result<()> {
             );
         }
     }
-    if let (Some(a), Some(b)) = (direct.over_all(0.5), baseline.over_all(0.5)) {
-        let p99 = match (direct.over_all(0.99), baseline.over_all(0.99)) {
-            (Some(a), Some(b)) => format!("{:.2}×", b / a),
-            _ => "n/a (a path missed more than 1 %)".to_string(),
-        };
-        println!("  baseline / default: p50 {:.2}×, p99 {p99}", b / a);
+    let baseline = &paths[paths.len() - 1].2;
+    for (_, wait, m) in &paths[..paths.len() - 1] {
+        if let (Some(a), Some(b)) = (m.over_all(0.5), baseline.over_all(0.5)) {
+            let p99 = match (m.over_all(0.99), baseline.over_all(0.99)) {
+                (Some(a), Some(b)) => format!("{:.2}×", b / a),
+                _ => "n/a (a path missed more than 1 %)".to_string(),
+            };
+            println!(
+                "  baseline / 2 hops with {wait}: p50 {:.2}×, p99 {p99}",
+                b / a
+            );
+        }
     }
     Ok(())
 }
@@ -184,7 +199,7 @@ fn measure(
     spec: &pbt_model::ArmSpec,
     bin: &Path,
     ns: &Namespace,
-    trigger: &str,
+    (trigger, wait): (&str, pbt_ipc::WaitStrategy),
     seconds: f64,
     into: &mut Measured,
 ) -> Result<()> {
@@ -207,7 +222,7 @@ fn measure(
             ns.arm(),
         ]);
         if let Some(t) = extra {
-            c.args(["--trigger", t]);
+            c.args(["--trigger", t, "--wait", &wait.to_string()]);
         }
         children.0.push(
             c.stdin(Stdio::null())

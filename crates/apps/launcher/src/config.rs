@@ -1,6 +1,7 @@
 //! The optional `[launch]` table of an arm config.
 
 use serde::Deserialize;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Which processes a launch starts.
@@ -151,6 +152,25 @@ pub struct LaunchConfig {
     /// (`pbt-sim-world --truth`; relative to the arm config). By default, none: the world is
     /// the model.
     pub world_truth: Option<PathBuf>,
+    /// How the sample-woken processes wait, by process name (`kinematics`, `dynamics`):
+    /// `"event"`, `"spin"` or `"hybrid[:µs]"` ([`pbt_ipc::WaitStrategy`]). By default, every
+    /// one `"event"`.
+    pub wait: BTreeMap<String, String>,
+    /// CPUs a process is pinned to, by process name (`driver-1`, `dynamics`, `world`, …; the
+    /// launcher sets the affinity before the program starts). By default, none: the kernel
+    /// places every process.
+    pub cpus: BTreeMap<String, Vec<usize>>,
+}
+
+/// Whether `name` names a process a launch can have.
+fn is_process_name(name: &str) -> bool {
+    matches!(
+        name,
+        "logger" | "world" | "host" | "kinematics" | "dynamics" | "planner" | "recorder" | "bridge"
+    ) || name
+        .strip_prefix("driver-")
+        .and_then(|k| k.parse::<usize>().ok())
+        .is_some_and(|k| k >= 1)
 }
 
 impl Default for LaunchConfig {
@@ -182,6 +202,8 @@ impl Default for LaunchConfig {
             task: None,
             lockstep: false,
             world_truth: None,
+            wait: BTreeMap::new(),
+            cpus: BTreeMap::new(),
         }
     }
 }
@@ -262,6 +284,39 @@ impl LaunchConfig {
                 format!("must be a positive angle [rad], got {}", c.max_lag_rad),
             ));
         }
+        for (name, w) in &c.wait {
+            let field = format!("wait.{name}");
+            if !matches!(name.as_str(), "kinematics" | "dynamics") {
+                return Err(bad(
+                    &field,
+                    "only the kinematics and dynamics processes are woken by samples".into(),
+                ));
+            }
+            if let Err(e) = w.parse::<pbt_ipc::WaitStrategy>() {
+                return Err(bad(&field, e.to_string()));
+            }
+        }
+        // SAFETY: sysconf has no preconditions.
+        #[allow(unsafe_code)]
+        let online = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+        for (name, cpus) in &c.cpus {
+            let field = format!("cpus.{name}");
+            if !is_process_name(name) {
+                return Err(bad(
+                    &field,
+                    "no such process (logger, world, host, driver-<k>, kinematics, dynamics, planner, recorder, bridge)".into(),
+                ));
+            }
+            if cpus.is_empty() {
+                return Err(bad(&field, "give at least one CPU".into()));
+            }
+            if let Some(cpu) = cpus.iter().find(|&&cpu| cpu >= online) {
+                return Err(bad(
+                    &field,
+                    format!("CPU {cpu} is not online here (CPUs 0–{})", online - 1),
+                ));
+            }
+        }
         if c.rerun == RerunSink::Connect && c.connect_url.is_none() {
             return Err(bad(
                 "connect_url",
@@ -289,6 +344,53 @@ mod tests {
         assert_eq!(c.processes, [ProcessKind::Drivers]);
         assert_eq!(c.restart.policy, RestartPolicy::Never);
         assert_eq!(c.restart.max_restarts, 5);
+    }
+
+    #[test]
+    fn wait_strategies_and_cpus_are_checked_by_name() {
+        let c = LaunchConfig::parse(
+            "units = []\n[launch]\nwait = { dynamics = \"hybrid:150\", kinematics = \"spin\" }\ncpus = { dynamics = [0], driver-2 = [0] }\n",
+            Path::new("a.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.wait["dynamics"], "hybrid:150");
+        assert_eq!(c.cpus["driver-2"], [0]);
+        for (text, field, says) in [
+            (
+                "wait = { planner = \"spin\" }",
+                "launch.wait.planner",
+                "woken by samples",
+            ),
+            (
+                "wait = { dynamics = \"busy\" }",
+                "launch.wait.dynamics",
+                "no wait strategy",
+            ),
+            (
+                "cpus = { dynamo = [0] }",
+                "launch.cpus.dynamo",
+                "no such process",
+            ),
+            (
+                "cpus = { driver-0 = [0] }",
+                "launch.cpus.driver-0",
+                "no such process",
+            ),
+            ("cpus = { world = [] }", "launch.cpus.world", "at least one"),
+            (
+                "cpus = { world = [4096] }",
+                "launch.cpus.world",
+                "not online",
+            ),
+        ] {
+            let e = LaunchConfig::parse(
+                &format!("units = []\n[launch]\n{text}\n"),
+                Path::new("a.toml"),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(e.contains(field) && e.contains(says), "{text}: {e}");
+        }
     }
 
     #[test]

@@ -155,6 +155,7 @@ pub(crate) fn process_specs(
                     program: program(ProcessKind::Logger)?,
                     args,
                     heartbeats: true,
+                    cpus: Vec::new(),
                 });
             }
             ProcessKind::World => {
@@ -182,6 +183,7 @@ pub(crate) fn process_specs(
                     program: program(ProcessKind::World)?,
                     args,
                     heartbeats: true,
+                    cpus: Vec::new(),
                 });
             }
             ProcessKind::Drivers => {
@@ -215,6 +217,7 @@ pub(crate) fn process_specs(
                         program: host.clone(),
                         args,
                         heartbeats: true,
+                        cpus: Vec::new(),
                     });
                 }
             }
@@ -227,6 +230,7 @@ pub(crate) fn process_specs(
                     program: program(ProcessKind::Host)?,
                     args: base.clone(),
                     heartbeats: true,
+                    cpus: Vec::new(),
                 });
             }
             ProcessKind::Kinematics => out.push(ProcessSpec {
@@ -234,12 +238,14 @@ pub(crate) fn process_specs(
                 program: program(ProcessKind::Kinematics)?,
                 args: base.clone(),
                 heartbeats: true,
+                cpus: Vec::new(),
             }),
             ProcessKind::Dynamics => out.push(ProcessSpec {
                 name: "dynamics".into(),
                 program: program(ProcessKind::Dynamics)?,
                 args: base.clone(),
                 heartbeats: true,
+                cpus: Vec::new(),
             }),
             ProcessKind::Planner => {
                 let mut args = base.clone();
@@ -259,6 +265,7 @@ pub(crate) fn process_specs(
                     program: program(ProcessKind::Planner)?,
                     args,
                     heartbeats: true,
+                    cpus: Vec::new(),
                 })
             }
         }
@@ -283,6 +290,7 @@ pub(crate) fn process_specs(
             program,
             args,
             heartbeats: true,
+            cpus: Vec::new(),
         });
     }
     if let Some(path) = &cfg.record_ipc {
@@ -300,8 +308,17 @@ pub(crate) fn process_specs(
                 program,
                 args,
                 heartbeats: true,
+                cpus: Vec::new(),
             },
         );
+    }
+    for p in &mut out {
+        if let Some(w) = cfg.wait.get(&p.name) {
+            p.args.extend(["--wait".to_string(), w.clone()]);
+        }
+        if let Some(cpus) = cfg.cpus.get(&p.name) {
+            p.cpus = cpus.clone();
+        }
     }
     Ok(out)
 }
@@ -392,6 +409,7 @@ mod tests {
             program: PathBuf::from(name),
             args: vec!["--config".into(), "a.toml".into()],
             heartbeats: true,
+            cpus: Vec::new(),
         }
     }
 
@@ -460,6 +478,7 @@ mod tests {
             program: PathBuf::from("pbt-logger"),
             args: vec!["--save".into(), "/tmp/x/run.rrd".into()],
             heartbeats: true,
+            cpus: Vec::new(),
         };
         rename_recording(&mut spec, 1);
         assert_eq!(spec.args[1], "/tmp/x/run.restart1.rrd");
@@ -470,6 +489,7 @@ mod tests {
             program: PathBuf::from("pbt-recorder"),
             args: vec!["--output".into(), "ipc.mcap".into()],
             heartbeats: true,
+            cpus: Vec::new(),
         };
         rename_recording(&mut spec, 1);
         assert_eq!(spec.args[1], "ipc.restart1.mcap");

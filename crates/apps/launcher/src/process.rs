@@ -20,6 +20,8 @@ pub struct ProcessSpec {
     pub args: Vec<String>,
     /// Whether it sends heartbeats (every pbt node does).
     pub heartbeats: bool,
+    /// CPUs it is pinned to (`[launch] cpus`); empty: wherever the kernel places it.
+    pub cpus: Vec<usize>,
 }
 
 /// `close_range` flag: mark the descriptors close-on-exec instead of closing them (Linux 5.11).
@@ -28,10 +30,22 @@ const CLOSE_RANGE_CLOEXEC: libc::c_uint = 1 << 2;
 /// Starts `spec` as a child bound to the launcher's life.
 pub fn spawn(spec: &ProcessSpec) -> std::io::Result<Child> {
     let parent = std::process::id() as libc::pid_t;
+    // Built before the fork: the closure below may not allocate.
+    // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes inside it (indices were
+    // checked against the online CPUs when the config was read).
+    #[allow(unsafe_code)]
+    let affinity = (!spec.cpus.is_empty()).then(|| unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for &c in &spec.cpus {
+            libc::CPU_SET(c, &mut set);
+        }
+        set
+    });
     let mut cmd = Command::new(&spec.program);
     cmd.args(&spec.args).stdin(Stdio::null());
     // SAFETY: the closure runs between fork and exec and only calls async-signal-safe functions
-    // (prctl, getppid, setpgid, close_range, _exit), touching no memory of the parent.
+    // (prctl, getppid, setpgid, close_range, sched_setaffinity, _exit), reading only the
+    // affinity set built before the fork.
     unsafe {
         cmd.pre_exec(move || {
             if libc::prctl(
@@ -55,6 +69,12 @@ pub fn spawn(spec: &ProcessSpec) -> std::io::Result<Child> {
             // close-on-exec; a child must not inherit them (an inherited copy made a child's
             // subscribers miss samples). Mark every descriptor above stderr close-on-exec.
             libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, CLOSE_RANGE_CLOEXEC);
+            // Pinned before exec: every thread the program starts inherits it.
+            if let Some(set) = &affinity {
+                if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
             Ok(())
         });
     }
@@ -112,6 +132,7 @@ mod fd_tests {
             program: "/bin/sh".into(),
             args: vec!["-c".into(), format!("ls /proc/self/fd > {}", out.display())],
             heartbeats: false,
+            cpus: Vec::new(),
         };
         let mut child = spawn(&spec).unwrap();
         assert!(child.wait().unwrap().success());

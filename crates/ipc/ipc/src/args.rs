@@ -86,6 +86,11 @@ pub struct ArmArgs {
     /// process, on its simulated clock.
     #[arg(long)]
     pub lockstep: bool,
+    /// How the process waits for its next sample: `event` (asleep on the samples' wake-up
+    /// events), `spin` (polling, a whole core) or `hybrid[:µs]` (polling for a budget, 200 µs
+    /// by default, then asleep). Only processes woken by samples (kinematics, dynamics) use it.
+    #[arg(long, env = "PBT_WAIT", default_value = "event")]
+    pub wait: crate::wait::WaitStrategy,
 }
 
 /// Why an arm's config or namespace could not be read.

@@ -146,8 +146,9 @@ pub fn host_state_subscriber(
     Ok(Some(node.subscriber(&ns.host_state())?))
 }
 
-/// Sleeps until any of `triggers` has a sample (or `idle` passes), then calls `step`; publishes
-/// heartbeats every 100 ms with the step's run-time statistics; returns on SIGINT/SIGTERM.
+/// Waits until any of `triggers` has a sample (or `idle` passes), the node's
+/// [`crate::WaitStrategy`] deciding how, then calls `step`; publishes heartbeats every 100 ms
+/// with the step's run-time statistics; returns on SIGINT/SIGTERM.
 pub fn run_on_samples<T: pbt_msgs::Message, E: From<SampleLoopError>>(
     node: &Node,
     triggers: &[Subscriber<T>],
@@ -201,8 +202,19 @@ pub fn run_on_samples<T: pbt_msgs::Message, E: From<SampleLoopError>>(
         drop(guards);
         return Ok(stats);
     }
+    use crate::wait::{poll, Polled, WaitStrategy};
     loop {
-        let awake = node.wait_events(&waitset, idle, |_| CallbackProgression::Continue);
+        let sleep =
+            |node: &Node| node.wait_events(&waitset, idle, |_| CallbackProgression::Continue);
+        let awake = match node.wait_strategy() {
+            WaitStrategy::Event => sleep(node),
+            WaitStrategy::Spin => !matches!(poll(node, triggers, idle), Polled::Stop),
+            WaitStrategy::Hybrid { spin } => match poll(node, triggers, spin) {
+                Polled::Sample => true,
+                Polled::Nothing => sleep(node),
+                Polled::Stop => false,
+            },
+        };
         if !awake {
             break;
         }

@@ -58,6 +58,7 @@ mod services;
 mod signals;
 pub mod stderr;
 mod sweep;
+pub mod wait;
 
 pub use args::{ArmArgs, ArmArgsError, NamespaceArgError, NamespaceArgs};
 pub use cycle::{
@@ -76,6 +77,7 @@ pub use node::{
 pub use pubsub::{Publisher, Received, SendReport, SeqStatus, Subscriber, SubscriberStats};
 pub use rpc::{Client, Detached, IncomingRequest, PendingReply, Reply, Server};
 pub use sweep::namespace_files;
+pub use wait::WaitStrategy;
 
 /// The iceoryx2 crate this layer is built on (same version for every user).
 pub use iceoryx2;

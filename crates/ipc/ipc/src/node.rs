@@ -370,6 +370,7 @@ pub struct Node {
     cleanup: CleanupReport,
     stop: Cell<bool>,
     lockstep: Cell<Option<u8>>,
+    wait: Cell<crate::wait::WaitStrategy>,
     // Declared last: dropped after `inner`. Every port holds a clone too, so the check runs
     // once the node and all its ports are gone, whatever the drop order.
     pub(crate) release: std::sync::Arc<DomainRelease>,
@@ -462,6 +463,7 @@ impl Node {
             cleanup,
             stop: Cell::new(false),
             lockstep: Cell::new(None),
+            wait: Cell::new(crate::wait::WaitStrategy::Event),
         };
         if opts.handle_signals {
             // iceoryx2 installs its handler on first use; do it now, not at the first wait,
@@ -482,6 +484,22 @@ impl Node {
     /// The node's lockstep stage, `None` when it runs on its own clock.
     pub fn lockstep(&self) -> Option<u8> {
         self.lockstep.get()
+    }
+
+    /// How [`crate::arm::run_on_samples`] waits for its next sample (by default
+    /// [`crate::WaitStrategy::Event`]).
+    pub fn set_wait_strategy(&self, w: crate::wait::WaitStrategy) {
+        self.wait.set(w);
+    }
+
+    /// The node's wait strategy.
+    pub fn wait_strategy(&self) -> crate::wait::WaitStrategy {
+        self.wait.get()
+    }
+
+    /// Whether SIGINT/SIGTERM arrived (or a shutdown was requested), without waiting.
+    pub(crate) fn stop_requested(&self) -> bool {
+        self.termination_latched()
     }
 
     /// The arm.

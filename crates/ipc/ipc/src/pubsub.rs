@@ -525,6 +525,12 @@ impl<T: Message> Subscriber<T> {
         Ok(self.latest()?.map(|r| *r.value()))
     }
 
+    /// Whether a sample is waiting (a poll: a few atomic loads, no system call); a broken
+    /// connection reads as none.
+    pub fn has_samples(&self) -> bool {
+        self.port.has_samples().unwrap_or(false)
+    }
+
     /// Blocks until a sample is ready or `timeout` passed (`Ok(false)`). Sleeps on the wake-up
     /// listener when there is one, otherwise polls every 100 µs.
     pub fn wait_for_sample(&self, timeout: Duration) -> Result<bool, ReceiveError> {

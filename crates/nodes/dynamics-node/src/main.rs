@@ -53,6 +53,7 @@ fn run(args: Args) -> Result<()> {
     let (mut spec, ns) = args.node.load()?;
     let base_payload = spec.payload;
     let node = pbt_ipc::Node::new(&ns, "dynamics")?;
+    node.set_wait_strategy(args.node.wait);
     if args.node.lockstep {
         node.set_lockstep(pbt_msgs::STAGE_DYNAMICS);
     }

@@ -40,6 +40,7 @@ fn main() -> std::process::ExitCode {
 fn run(args: Args) -> Result<()> {
     let (spec, ns) = args.node.load()?;
     let node = pbt_ipc::Node::new(&ns, "kinematics")?;
+    node.set_wait_strategy(args.node.wait);
     if args.node.lockstep {
         node.set_lockstep(pbt_msgs::STAGE_KINEMATICS);
     }
