@@ -106,22 +106,13 @@ fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
 #[test]
 fn processes_wait_and_are_pinned_as_the_config_says() {
     let ns = namespace("tuned");
-    let dir = std::env::temp_dir().join(&ns);
-    std::fs::create_dir_all(&dir).unwrap();
-    let configs = root().join("configs");
     let last = std::thread::available_parallelism().map_or(1, |n| n.get()) - 1;
-    let text = std::fs::read_to_string(configs.join("two_module_arm.toml"))
-        .unwrap()
-        .replace("\"scenes/", &format!("\"{}/scenes/", configs.display()))
-        .replace("\"tasks/", &format!("\"{}/tasks/", configs.display()))
-        .replace(
-            "[launch]\n",
-            &format!(
-                "[launch]\nprocesses = [\"kinematics\", \"dynamics\"]\nwait = {{ dynamics = \"spin\", kinematics = \"hybrid:300\" }}\ncpus = {{ dynamics = [{last}], kinematics = [0] }}\n"
-            ),
-        );
-    let cfg = dir.join("tuned.toml");
-    std::fs::write(&cfg, text).unwrap();
+    let cfg = config_with(
+        "tuned",
+        &format!(
+            "processes = [\"kinematics\", \"dynamics\"]\nwait = {{ dynamics = \"spin\", kinematics = \"hybrid:300\" }}\ncpus = {{ dynamics = [{last}], kinematics = [0] }}"
+        ),
+    );
     let mut l = Launcher::start_alone(
         cfg.to_str().unwrap(),
         &[
@@ -193,7 +184,7 @@ fn processes_wait_and_are_pinned_as_the_config_says() {
     let (code, out) = l.finish();
     assert_eq!(code, 0, "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
-    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(cfg.parent().unwrap()).unwrap();
 }
 
 /// A task file naming a scene and a target by object name: the planner plans around the
