@@ -95,6 +95,28 @@ fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
             "{row}"
         );
     }
+    // Each driver counted, per cycle, whether its feed-forward came from the state it published
+    // the cycle before (the summary's honest pipeline number).
+    let ff: Vec<(u64, u64)> = out
+        .lines()
+        .filter_map(|l| {
+            l.split("feed-forward from the previous cycle's state in ")
+                .nth(1)
+        })
+        .map(|t| {
+            let mut w = t.split_whitespace();
+            let matched = w.next().unwrap().parse().unwrap();
+            let counted = w.nth(1).unwrap().parse().unwrap();
+            (matched, counted)
+        })
+        .collect();
+    assert_eq!(ff.len(), 2, "{out}");
+    for (matched, counted) in ff {
+        assert!(
+            counted > 1000 && matched > counted / 10 && matched <= counted,
+            "{out}"
+        );
+    }
     assert!(out.contains("shared memory: clean"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }
@@ -341,7 +363,9 @@ fn killing_the_launcher_leaves_no_orphan() {
         orphans.is_empty(),
         "children outlived the launcher: {orphans:?}"
     );
-    // The next launch in the same namespace cleans the dead nodes' resources and runs.
+    // The next launch in the same namespace cleans the dead nodes' resources and runs (its
+    // launch slot free again).
+    drop(l);
     let mut again = Launcher::start(
         ARM,
         &[
@@ -1325,6 +1349,18 @@ fn two_lockstep_runs_of_the_demo_publish_the_same_module_states_bit_for_bit_one_
     // Each driver host hashed every state it published: the same count and hash per module.
     assert_eq!(digests_a.len(), 2, "{out_a}");
     assert_eq!(digests_a, digests_b, "{out_a}\n----\n{out_b}");
+    // In lockstep the dynamics process computes from each published state before the drivers'
+    // next turn: no cycle applies a feed-forward of an older state, in either run.
+    for out in [&out_a, &out_b] {
+        let lines: Vec<&str> = out
+            .lines()
+            .filter(|l| l.contains("feed-forward from the previous cycle's state"))
+            .collect();
+        assert_eq!(lines.len(), 2, "{out}");
+        for l in lines {
+            assert!(l.contains("from an older one in 0,"), "{l}");
+        }
+    }
     // And what another process read from shared memory: every state both echoes caught is the
     // same text, signs of zero included.
     let common: Vec<_> = states_a

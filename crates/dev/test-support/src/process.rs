@@ -47,15 +47,16 @@ pub fn shm_files(ns: &str) -> Vec<PathBuf> {
     }
 }
 
-/// Launches of one test binary running at once, at most (`PBT_E2E_LAUNCHES`, default 4): each
-/// launch is 6–8 processes at 1 kHz, two of them SCHED_FIFO, and a dozen at once on 2 cores
-/// starve the test's own signals and the launcher past the timeouts under test.
+/// Launches of one test binary running at once, at most (`PBT_E2E_LAUNCHES`, default 1): each
+/// launch is 6–8 processes at 1 kHz, two or three of them SCHED_FIFO, and a debug build of one
+/// takes about 1.15 of this VM's 2 CPUs. Two at once starved the worlds past their 100 ms
+/// silence limit whenever the VM's host took a third of its time (a CI run: 26–44 % steal).
 fn launch_slots() -> usize {
     std::env::var("PBT_E2E_LAUNCHES")
         .ok()
         .and_then(|v| v.parse().ok())
         .filter(|n| *n > 0)
-        .unwrap_or(4)
+        .unwrap_or(1)
 }
 
 static RUNNING: (std::sync::Mutex<usize>, std::sync::Condvar) =

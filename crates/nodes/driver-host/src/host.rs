@@ -175,6 +175,22 @@ struct State {
     events: Vec<Event>,
     outcome: Option<(bool, String, u64, u64)>,
     watch: Option<FileWatch>,
+    /// The sequence number of the last module state published (0: none yet).
+    published_seq: u64,
+    /// Cycles after a published state, by the feed-forward they applied.
+    ff: FeedForwardCount,
+}
+
+/// Whether each cycle's feed-forward was computed from the state the module published the
+/// cycle before: a state whose feed-forward never came is a miss of the pipeline.
+#[derive(Debug, Default, Clone, Copy)]
+struct FeedForwardCount {
+    /// Computed from the previous cycle's state.
+    matched: u64,
+    /// From an older state (the previous one's never came in time).
+    older: u64,
+    /// None fit (stale, another mode, no dynamics process).
+    none: u64,
 }
 
 struct FileWatch {
@@ -482,6 +498,15 @@ impl State {
                 && (d.modes >> (k - 1)) & 1 == mode_bit
                 && usize::from(d.n_joints) > j_theta
         });
+        if self.published_seq > 0 {
+            match ff {
+                Some(d) if d.source_state_seq.get(k - 1) == Some(&self.published_seq) => {
+                    self.ff.matched += 1
+                }
+                Some(_) => self.ff.older += 1,
+                None => self.ff.none += 1,
+            }
+        }
         self.ctl
             .set_feed_forward(ff.map(|d| [d.joint_torque_nm[j_phi], d.joint_torque_nm[j_theta]]));
     }
@@ -572,6 +597,7 @@ impl State {
     fn publish(&mut self, ports: &Ports) {
         let mut s = *self.ctl.state();
         if let Ok(r) = ports.state.publish_stamped(&s, s.header.stamp_ns) {
+            self.published_seq = r.sequence;
             if let Some((hash, n)) = &mut self.digest {
                 s.header.sequence = r.sequence;
                 *hash = fold_state(*hash, &s);
@@ -907,6 +933,8 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
             path: path.clone(),
             changed: false,
         }),
+        published_seq: 0,
+        ff: FeedForwardCount::default(),
     };
     if opts.start_estopped {
         st.ctl.estop();
@@ -990,6 +1018,17 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         "stopped after {} cycles ({} missed), {} swaps, {} refused",
         summary.stats.cycles, summary.stats.missed_cycles, st.report_swaps, st.report_refused
     ));
+    let ff = st.ff;
+    let counted = ff.matched + ff.older + ff.none;
+    if counted > 0 {
+        st.say(&format!(
+            "feed-forward from the previous cycle's state in {} of {counted} cycles ({:.2} %), from an older one in {}, none fit in {}",
+            ff.matched,
+            100.0 * ff.matched as f64 / counted as f64,
+            ff.older,
+            ff.none
+        ));
+    }
     if let Some((hash, n)) = st.digest {
         st.say(&format!(
             "lockstep: {n} states published, digest {hash:016x}"
