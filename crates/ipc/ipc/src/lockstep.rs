@@ -212,7 +212,11 @@ impl Coordinator {
             };
             match r.report() {
                 Some(LockstepReport::Join) => {
-                    if m.joined && tick > 0 {
+                    // A participant repeats its join until it sees a turn, so a repeat can
+                    // arrive after the first tick began; only a new publisher's first join
+                    // (sequence 1) is a restart.
+                    let restarted = r.header.sequence <= 1;
+                    if m.joined && tick > 0 && restarted {
                         notice(format!(
                             "{name} joined again at tick {tick} (restarted): it lost its turn, and this run is no longer reproducible"
                         ));

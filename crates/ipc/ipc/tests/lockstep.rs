@@ -180,3 +180,61 @@ fn each_stage_reads_the_stages_before_it_of_the_same_tick_under_load() {
     drop(coordinator_node);
     assert_no_files(&arm);
 }
+
+/// A join repeated by the same participant (it had seen no turn yet) that is read after the
+/// first tick began is not a restart; the first join of a new publisher under the same name is.
+#[test]
+fn a_repeated_join_is_not_a_restart_but_a_new_process_is() {
+    use pbt_msgs::{FixedStr, LockstepDone, LockstepReport};
+    let arm = unique_arm("lockstep-rejoin");
+    let ns = Namespace::new(&arm).unwrap();
+    let world = quiet_node(&ns, "world");
+    let mut coordinator = Coordinator::new(&world, &["kinematics".to_string()]).unwrap();
+    let report = |report: LockstepReport, tick: u64| LockstepDone {
+        tick,
+        stage: 2,
+        report: report as u8,
+        participant: FixedStr::new("kinematics"),
+        ..LockstepDone::default()
+    };
+    let first = quiet_node(&ns, "kinematics");
+    let reports = first.publisher(&ns.lockstep_done()).unwrap();
+    let notices = std::cell::RefCell::new(Vec::new());
+    let mut notice = |n: String| notices.borrow_mut().push(n);
+    reports.publish(&report(LockstepReport::Join, 0)).unwrap();
+    while !coordinator.missing().is_empty() {
+        coordinator.poll(&mut notice).unwrap();
+        coordinator.wait(Duration::from_millis(5)).unwrap();
+    }
+    // The repeat of its join, sent before it saw tick 1, then its turn of tick 1.
+    reports.publish(&report(LockstepReport::Join, 0)).unwrap();
+    reports.publish(&report(LockstepReport::Done, 1)).unwrap();
+    let mut idle = || Ok(());
+    let ran = coordinator
+        .run_stages(&world, 1, 1_000_000, &mut idle, &mut notice)
+        .unwrap();
+    assert_eq!(ran, Stages::Done);
+    assert!(notices.borrow().is_empty(), "{notices:?}");
+    // The process restarts: a new publisher, whose first join carries sequence 1.
+    drop(reports);
+    drop(first);
+    let second = quiet_node(&ns, "kinematics");
+    let reports = second.publisher(&ns.lockstep_done()).unwrap();
+    reports.publish(&report(LockstepReport::Join, 0)).unwrap();
+    reports.publish(&report(LockstepReport::Done, 2)).unwrap();
+    coordinator
+        .run_stages(&world, 2, 2_000_000, &mut idle, &mut notice)
+        .unwrap();
+    assert!(
+        notices
+            .borrow()
+            .iter()
+            .any(|n| n.contains("kinematics joined again at tick 2")),
+        "{notices:?}"
+    );
+    drop(reports);
+    drop(second);
+    drop(coordinator);
+    drop(world);
+    assert_no_files(&arm);
+}
