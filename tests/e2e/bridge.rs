@@ -1,7 +1,7 @@
 //! `pbt bridge` between two "hosts" on this machine (two iceoryx2 domains, `PBT_IPC_HOST`),
 //! connected through Zenoh over the loopback: the far side sees the arm's states with their
 //! sequence numbers, nothing it publishes reaches the arm, and killing a bridge stops neither
-//! the arm nor a far reader.
+//! the arm nor a far reader (the launcher restarts the arm's, and the far side reads on).
 
 use pbt_mcap::Recording;
 use pbt_test_support::{bin_dir, free_port, namespace, root, shm_files, Launcher};
@@ -59,9 +59,24 @@ fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_wri
     std::fs::write(&cfg, text).unwrap();
     // Alone: two bridges, two recorders and a logger beside the arm load two cores like a
     // second launch, and a relay not served for 32 ms loses samples.
+    // The demo, then a hold that keeps the arm up while its own bridge is killed too.
+    let task = dir.join("demo_then_hold.toml");
+    std::fs::write(
+        &task,
+        std::fs::read_to_string(configs.join("tasks/two_module_demo.toml")).unwrap()
+            + "\n[[step]]\nname = \"hold in the box\"\nwait = 15.0\n",
+    )
+    .unwrap();
     let mut l = Launcher::start_alone(
         cfg.to_str().unwrap(),
-        &["--namespace", &ns, "--rerun", "off"],
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--task",
+            task.to_str().unwrap(),
+        ],
     );
     l.wait_for("all 7 processes ready");
     let mut far_bridge = far(&["bridge", "--namespace", &ns, "--remote", "-v"])
@@ -143,6 +158,45 @@ fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_wri
         String::from_utf8_lossy(&replay.stderr)
     );
     let near_said = output(near_rec);
+    // Killing the arm's own bridge: the launcher reports and restarts it, the arm runs on, and
+    // the far side reads the states published after the restart.
+    let arm_bridge = l.ready_pid("bridge");
+    pbt_test_support::kill9(arm_bridge);
+    let ended = l.wait_for("ended  bridge");
+    assert!(
+        ended.contains("SIGKILL") && ended.contains("restarting"),
+        "{ended}"
+    );
+    l.wait_for("restarted bridge");
+    assert_ne!(l.ready_pid("bridge"), arm_bridge);
+    let sequence = |json_line: &str| -> u64 {
+        let v: serde_json::Value = serde_json::from_str(json_line)
+            .unwrap_or_else(|e| panic!("{e}: {json_line}"));
+        v["header"]["sequence"].as_u64().unwrap()
+    };
+    let near_now = Command::new(bin_dir().join("pbt"))
+        .args(["echo", "module/1/state", "--namespace", &ns, "--json"])
+        .args(["--count", "1", "--timeout", "10"])
+        .output()
+        .unwrap();
+    let restarted_at = sequence(String::from_utf8_lossy(&near_now.stdout).trim());
+    let far_again = far(&["echo", "module/1/state", "--namespace", &ns, "--json"])
+        .args(["--count", "100", "--timeout", "30"])
+        .output()
+        .unwrap();
+    let far_again_text = String::from_utf8_lossy(&far_again.stdout).to_string();
+    let newest = far_again_text
+        .lines()
+        .filter(|l| l.starts_with('{'))
+        .map(sequence)
+        .max()
+        .unwrap_or(0);
+    assert!(
+        newest > restarted_at,
+        "after the arm's bridge restarted (at module 1's state {restarted_at}) the far side's newest state is {newest}: {}{}",
+        far_again_text,
+        String::from_utf8_lossy(&far_again.stderr)
+    );
     // A far reader of the relayed states while its bridge is killed: once it has printed 200
     // states, the bridge goes; the reader keeps running and ends on its own idle timeout (10 s:
     // on a loaded machine the first relayed state can come seconds late).
@@ -256,7 +310,8 @@ fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_wri
     eprintln!("far logger: {read} samples read, {missed} missed upstream");
     assert!(read > 3000, "{logger_said}");
     assert_eq!(code, 0, "{out}");
-    assert!(out.contains("task: 7/7 steps"), "{out}");
+    assert!(out.contains("task: 8/8 steps"), "{out}");
+    assert_eq!(crate::restarts_of(&out, "bridge"), "1", "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
     // The far host's files of the killed bridge are swept by its next node.
     let _ = far(&["nodes", "--namespace", &ns, "--cleanup"]).output();
