@@ -254,5 +254,58 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
             );
         }
     }
+    // The overlay drives the feed-forward: the same excitation in the same world, run again
+    // with it (lockstep, so both runs are exact, not a sample of the machine's timing), tracks
+    // closer than the config's model did.
+    let again = dir.join("excite_again.toml");
+    let task_text = std::fs::read_to_string(dir.join("identify.toml")).unwrap();
+    let upto_excite = task_text
+        .split("[[step]]\nname = \"fold back")
+        .next()
+        .unwrap();
+    std::fs::write(&again, upto_excite).unwrap();
+    // The first launch lets go of its slot (launches run one at a time).
+    drop(l);
+    let mut l = Launcher::start_alone(
+        with_overlay.to_str().unwrap(),
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--lockstep",
+            "--task",
+            again.to_str().unwrap(),
+        ],
+    );
+    let (code, out_id) = l.finish();
+    assert_eq!(code, 0, "{out_id}");
+    // (The excite step is two: to its start, then the excitation.)
+    assert!(out_id.contains("task: 4/4 steps"), "{out_id}");
+    // "task   4/5 done (max tracking error X mrad, RMS Y mrad)": (max, RMS) of the excitation.
+    let excite_error = |out: &str, of: usize| -> (f64, f64) {
+        let key = format!("task   4/{of} done (max tracking error ");
+        let rest = out
+            .lines()
+            .find_map(|l| l.split(&key).nth(1))
+            .unwrap_or_else(|| panic!("no `{key}` in {out}"));
+        let number = |s: &str| -> f64 {
+            s.split_whitespace()
+                .next()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or_else(|| panic!("{rest}"))
+        };
+        let rms = rest.split("RMS ").nth(1).map(number);
+        (number(rest), rms.unwrap_or_else(|| panic!("no RMS in {rest}")))
+    };
+    let (model, identified) = (excite_error(&out, 5), excite_error(&out_id, 4));
+    eprintln!(
+        "tracking the excitation: max {} → {} mrad, RMS {} → {} mrad (model → identified)",
+        model.0, identified.0, model.1, identified.1
+    );
+    assert!(
+        identified.1 < 0.9 * model.1 && identified.0 < model.0,
+        "tracking the excitation (max, RMS): {identified:?} mrad identified, {model:?} mrad with the model"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

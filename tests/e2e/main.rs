@@ -1279,12 +1279,20 @@ impl Drop for Reaped {
 
 /// One lockstep run of the default demo: its output, module 1's states as `pbt echo --json`
 /// printed them (by sequence number), and each driver host's `(count, digest)` line.
-fn lockstep_demo(tag: &str, busy_threads: usize) -> (String, BTreeMap<u64, String>, Vec<String>) {
+fn lockstep_demo(
+    tag: &str,
+    busy_threads: usize,
+    record_ipc: Option<&std::path::Path>,
+) -> (String, BTreeMap<u64, String>, Vec<String>) {
     let ns = namespace(tag);
     // Alone: a lockstep run goes flat out (a core's worth of processes), and the loaded one
     // adds busy threads; beside them other tests' free-running launches missed their
     // deadlines (a world silent for 100 ms).
-    let mut l = Launcher::start_alone(ARM, &["--namespace", &ns, "--rerun", "off", "--lockstep"]);
+    let mut args = vec!["--namespace", &ns, "--rerun", "off", "--lockstep"];
+    if let Some(path) = record_ipc {
+        args.extend(["--record-ipc", path.to_str().unwrap()]);
+    }
+    let mut l = Launcher::start_alone(ARM, &args);
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let busy: Vec<_> = (0..busy_threads)
         .map(|_| {
@@ -1344,8 +1352,10 @@ fn lockstep_demo(tag: &str, busy_threads: usize) -> (String, BTreeMap<u64, Strin
 
 #[test]
 fn two_lockstep_runs_of_the_demo_publish_the_same_module_states_bit_for_bit_one_under_load() {
-    let (out_a, states_a, digests_a) = lockstep_demo("lockstep-a", 0);
-    let (out_b, states_b, digests_b) = lockstep_demo("lockstep-b", 2);
+    // The first run also records its IPC: the bottle's mass is identified from it below.
+    let mcap = std::env::temp_dir().join(format!("{}.mcap", namespace("lockstep-a-ipc")));
+    let (out_a, states_a, digests_a) = lockstep_demo("lockstep-a", 0, Some(&mcap));
+    let (out_b, states_b, digests_b) = lockstep_demo("lockstep-b", 2, None);
     // Each driver host hashed every state it published: the same count and hash per module.
     assert_eq!(digests_a.len(), 2, "{out_a}");
     assert_eq!(digests_a, digests_b, "{out_a}\n----\n{out_b}");
@@ -1385,4 +1395,55 @@ fn two_lockstep_runs_of_the_demo_publish_the_same_module_states_bit_for_bit_one_
         v["header"]["stamp_ns"].as_u64().unwrap(),
     );
     assert_eq!(stamp, 1_000_000_000 + seq * 1_000_000, "{first}");
+    // The payload alone, from the samples while the gripper held the bottle (lifting it and
+    // carrying it to the side table): the world's bottle is 0.30 kg (configs/scenes/demo.toml),
+    // the arm's bodies and friction are the config's.
+    let o = pbt_test_support::output_in_slot(
+        std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
+            .arg("identify")
+            .arg(&mcap)
+            .args(["-c", root().join(ARM).to_str().unwrap()])
+            .args(["--payload", "--holding", "--modes", "BB", "--json"]),
+    )
+    .unwrap();
+    let said = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{said}{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_str(&said).unwrap();
+    let bottle = scene_object_mass("configs/scenes/demo.toml", "bottle");
+    assert_eq!(v["gripper_reported_kg"].as_f64(), Some(bottle), "{said}");
+    let (mass, std, seconds) = (
+        v["payload_kg"].as_f64().unwrap(),
+        v["std_kg"].as_f64().unwrap(),
+        v["duration_s"].as_f64().unwrap(),
+    );
+    eprintln!("payload: {mass:.4} ± {std:.4} kg from {seconds:.1} s holding the {bottle} kg bottle");
+    assert!(seconds > 2.0, "{said}");
+    assert!(
+        (mass - bottle).abs() < 0.05 * bottle,
+        "the held bottle identified at {mass} ± {std} kg, the world's is {bottle} kg: {said}"
+    );
+    // Every BB sample instead, most of them without the bottle: far from it.
+    let all = pbt_test_support::output_in_slot(
+        std::process::Command::new(pbt_test_support::bin_dir().join("pbt"))
+            .arg("identify")
+            .arg(&mcap)
+            .args(["-c", root().join(ARM).to_str().unwrap()])
+            .args(["--payload", "--modes", "BB", "--json"]),
+    )
+    .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&all.stdout).unwrap();
+    let mixed = v["payload_kg"].as_f64().unwrap();
+    assert!((mixed - bottle).abs() > 0.2 * bottle, "{v}");
+    std::fs::remove_file(&mcap).unwrap();
+}
+
+/// The mass of the movable object `name` in a scene file.
+fn scene_object_mass(scene: &str, name: &str) -> f64 {
+    pbt_scene::load(root().join(scene))
+        .unwrap()
+        .objects
+        .iter()
+        .find(|o| o.name == name)
+        .and_then(|o| o.mass)
+        .unwrap_or_else(|| panic!("no mass of {name} in {scene}"))
 }

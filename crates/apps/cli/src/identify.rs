@@ -11,7 +11,7 @@ use pbt_identification::{
     Recording, Search,
 };
 use pbt_model::{ArmSpec, IdentifiedSet, ModeString};
-use pbt_msgs::{HostState, ModuleState};
+use pbt_msgs::{GripperState, HostState, ModuleState};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -241,6 +241,10 @@ pub struct IdentifyArgs {
     /// Estimate only the payload at the tool (the config's bodies known).
     #[arg(long)]
     pub payload: bool,
+    /// Only the samples taken while the gripper reported holding an object (its
+    /// `gripper/state`): with `--payload`, the mass of what it grasped.
+    #[arg(long)]
+    pub holding: bool,
     /// Write the identified parameters as an overlay (`identified = "…"` in an arm config).
     #[arg(long, short = 'o')]
     pub output: Option<PathBuf>,
@@ -252,7 +256,23 @@ pub struct IdentifyArgs {
 /// Joint samples of a recording: module states (held to the newest of each module at every
 /// state of module 1), the host's state when there is a host, joint torques from the motor
 /// currents. Samples in other modes (or before every module was seen) are skipped.
-fn read_recording(path: &Path, spec: &ArmSpec, modes: &ModeString) -> Result<(Recording, usize)> {
+/// What [`read_recording`] takes besides the mode filter.
+#[derive(Debug, Default)]
+struct Held {
+    /// Keep only samples while the gripper holds something.
+    only_holding: bool,
+    /// The largest mass the gripper reported holding (a simulator knows it; 0 otherwise).
+    reported_kg: f64,
+    /// Gripper states seen.
+    gripper_states: usize,
+}
+
+fn read_recording(
+    path: &Path,
+    spec: &ArmSpec,
+    modes: &ModeString,
+    held: &mut Held,
+) -> Result<(Recording, usize)> {
     let rec = pbt_mcap::Recording::open(path).with_context(|| format!("{}", path.display()))?;
     let map = MotorMap::new(spec)?;
     let n = spec.n_units();
@@ -265,10 +285,20 @@ fn read_recording(path: &Path, spec: &ArmSpec, modes: &ModeString) -> Result<(Re
     };
     let mut skipped = 0usize;
     let mut last_t = f64::NEG_INFINITY;
+    let mut holding = false;
     for s in rec.samples() {
         let s = s?;
         if host > 0 && s.topic == "host/state" {
             host_state = Some(s.decode::<HostState>()?);
+            continue;
+        }
+        if s.topic == "gripper/state" {
+            let g = s.decode::<GripperState>()?;
+            holding = g.holding != 0;
+            held.gripper_states += 1;
+            if holding {
+                held.reported_kg = held.reported_kg.max(g.held_mass_kg);
+            }
             continue;
         }
         let Some(k) = s
@@ -297,7 +327,7 @@ fn read_recording(path: &Path, spec: &ArmSpec, modes: &ModeString) -> Result<(Re
             .zip(modes.modes())
             .all(|(m, want)| m.mode() == Some(*want));
         let t = state.header.stamp_ns as f64 * 1e-9;
-        if !in_modes || t <= last_t {
+        if !in_modes || t <= last_t || (held.only_holding && !holding) {
             skipped += 1;
             continue;
         }
@@ -365,10 +395,20 @@ pub fn identify_cmd(a: &IdentifyArgs) -> Result<ExitCode> {
          `pbt launch --record-ipc`), which hold the same states, the motor currents included",
         a.recording.display()
     );
-    let (rec, skipped) = read_recording(&a.recording, &spec, &modes)?;
+    let mut held = Held {
+        only_holding: a.holding,
+        ..Held::default()
+    };
+    let (rec, skipped) = read_recording(&a.recording, &spec, &modes, &mut held)?;
+    ensure!(
+        !a.holding || held.gripper_states > 0,
+        "{}: --holding, but the recording has no gripper/state (record it with the gripper's topics)",
+        a.recording.display()
+    );
+    let holding_note = if a.holding { " while holding" } else { "" };
     ensure!(
         rec.t.len() >= 500,
-        "{}: {} samples of module 1 in {modes} ({skipped} others skipped); at least 500 are needed",
+        "{}: {} samples of module 1 in {modes}{holding_note} ({skipped} others skipped); at least 500 are needed",
         a.recording.display(),
         rec.t.len()
     );
@@ -382,21 +422,27 @@ pub fn identify_cmd(a: &IdentifyArgs) -> Result<ExitCode> {
     };
     if a.payload {
         // The bodies as modelled, without a payload; its mass is what the torques need more.
-        let held = spec.payload;
+        let config_payload = spec.payload;
         spec.payload = 0.0;
         let d = Dynamics::new(&spec, &modes)?;
         let terms = d.joint_terms().to_vec();
         let extra = |s: usize, j: usize| terms[j].torque(data.qd[s][j], data.qdd[s][j]);
         let est = payload(&spec, &modes, &data, &rows, options.trim, &extra)?;
+        let reported = (held.reported_kg > 0.0).then_some(held.reported_kg);
         if a.json {
             println!(
                 "{}",
                 json!({"payload_kg": est.mass_kg, "std_kg": est.std_kg, "rows": est.rows,
-                       "config_payload_kg": held, "samples": data.t.len(), "duration_s": duration})
+                       "config_payload_kg": config_payload, "samples": data.t.len(),
+                       "duration_s": duration, "holding_only": a.holding,
+                       "gripper_reported_kg": reported})
             );
         } else {
+            let gripper = reported
+                .map(|m| format!("; the gripper reported holding {m} kg"))
+                .unwrap_or_default();
             println!(
-                "payload: {:.4} kg ± {:.4} kg ({} rows, {:.1} s of {modes}; the config says {held} kg)",
+                "payload: {:.4} kg ± {:.4} kg ({} rows, {:.1} s of {modes}{holding_note}; the config says {config_payload} kg{gripper})",
                 est.mass_kg, est.std_kg, est.rows, duration
             );
         }

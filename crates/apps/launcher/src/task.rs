@@ -431,6 +431,8 @@ pub struct TaskRunner {
     turns: Option<pbt_ipc::lockstep::Participant>,
     /// The largest tracking error the executor reported for the current step's trajectories.
     step_error: Option<f64>,
+    /// The RMS tracking error of the step's trajectories (the largest, if several).
+    step_rms: Option<f64>,
 }
 
 impl TaskRunner {
@@ -463,6 +465,7 @@ impl TaskRunner {
             next_request: 1,
             turns: None,
             step_error: None,
+            step_rms: None,
         })
     }
 
@@ -538,15 +541,20 @@ impl TaskRunner {
                             .and_then(|t| t.split_whitespace().next())
                             .and_then(|t| t.parse::<f64>().ok())
                     };
-                    if let Some(v) = number_after("max err ") {
+                    if let Some(v) = number_after("max ") {
                         self.report.max_tracking_error =
                             self.report.max_tracking_error.max(v * 1e-3);
                         self.step_error = Some(self.step_error.unwrap_or(0.0).max(v * 1e-3));
                     }
-                    if let Some(v) = number_after("goal err ") {
+                    if let Some(v) = number_after("rms ") {
+                        // A step of several trajectories: their cycle-weighted RMS is not in
+                        // the events, the largest of theirs is reported.
+                        self.step_rms = Some(self.step_rms.unwrap_or(0.0).max(v * 1e-3));
+                    }
+                    if let Some(v) = number_after("goal ") {
                         self.report.max_goal_error = self.report.max_goal_error.max(v * 1e-3);
                     }
-                    if let Some(v) = number_after("clock held ") {
+                    if let Some(v) = number_after("held ") {
                         self.report.lag_hold_s += v * 1e-3;
                     }
                     done_id = Some((ev.value as u64, Ok(())));
@@ -811,10 +819,15 @@ impl TaskRunner {
     }
 
     fn step_done(&mut self, out: &mut dyn std::io::Write) {
+        let rms = self
+            .step_rms
+            .take()
+            .map(|e| format!(", RMS {:.2} mrad", e * 1e3))
+            .unwrap_or_default();
         let tracking = self
             .step_error
             .take()
-            .map(|e| format!(" (max tracking error {:.2} mrad)", e * 1e3))
+            .map(|e| format!(" (max tracking error {:.2} mrad{rms})", e * 1e3))
             .unwrap_or_default();
         let _ = writeln!(
             out,

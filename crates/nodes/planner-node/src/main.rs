@@ -110,6 +110,9 @@ struct Active {
     t_ns: u64,
     clutch_wait_ns: u64,
     max_error: f64,
+    /// Sum of the squared tracking errors and how many cycles they are of (for the RMS).
+    sq_error: f64,
+    error_cycles: u64,
     /// Time spent at the end waiting for the measured state to reach the goal [ns].
     settle_ns: u64,
     /// How long the clock has run at under a tenth of its speed for lag without a break [ns].
@@ -274,7 +277,7 @@ fn run(args: Args) -> Result<()> {
                     event(CODE_TRAJECTORY_FAILED, old.id, &format!("trajectory {} preempted", old.id));
                 }
                 event(CODE_TRAJECTORY_STARTED, seg.trajectory_id, &format!("trajectory {} started", seg.trajectory_id));
-                active = Some(Active { id: seg.trajectory_id, segments: segs, index: 0, t_ns: 0, clutch_wait_ns: 0, max_error: 0.0, settle_ns: 0, lag_hold_ns: 0, lag_total_ns: 0 });
+                active = Some(Active { id: seg.trajectory_id, segments: segs, index: 0, t_ns: 0, clutch_wait_ns: 0, max_error: 0.0, sq_error: 0.0, error_cycles: 0, settle_ns: 0, lag_hold_ns: 0, lag_total_ns: 0 });
             }
         }
         let Some(js) = measured else {
@@ -314,6 +317,8 @@ fn run(args: Args) -> Result<()> {
             let (q, qd, _) = motion(&seg).eval(a.t_ns as f64 * 1e-9);
             let (lag_joint, err) = largest_gap(&q, &q_meas);
             a.max_error = a.max_error.max(err);
+            a.sq_error += err * err;
+            a.error_cycles += 1;
             let switching = seg_modes != modes_meas;
             // The clock's speed (1: the planned timing): the setpoint's velocity is scaled with
             // it, so that a held clock commands a standing setpoint, not one that runs on.
@@ -359,7 +364,8 @@ fn run(args: Args) -> Result<()> {
                 let n = usize::from(seg.n_joints).min(MAX_JOINTS).min(q_meas.len());
                 let (joint, goal_err) = largest_gap(&seg.q_end[..n], &q_meas[..n]);
                 if goal_err <= args.goal_tolerance_rad {
-                    finished = Some(Ok((a.max_error, goal_err)));
+                    let rms = (a.sq_error / a.error_cycles.max(1) as f64).sqrt();
+                    finished = Some(Ok((a.max_error, rms, goal_err)));
                 } else {
                     if all_fresh && none_holding {
                         a.settle_ns += period_ns;
@@ -375,16 +381,18 @@ fn run(args: Args) -> Result<()> {
             setpoint = Some((q, qd, seg_modes));
         }
         match finished {
-            Some(Ok((err, goal_err))) => {
+            Some(Ok((err, rms, goal_err))) => {
                 if let Some(a) = active.take() {
                     let last = a.segments[a.segments.len() - 1];
                     let n = usize::from(last.n_joints).min(MAX_JOINTS);
                     let modes = ModeString::from_bits(last.modes, n_units).unwrap_or(modes_meas);
                     hold = Some((last.q_end[..n].to_vec(), modes));
+                    // (An event's text holds 64 bytes.)
                     let text = format!(
-                        "done {}: max err {:.2} goal err {:.2} mrad, clock held {:.0} ms for lag",
+                        "done {}: max {:.2} rms {:.2} goal {:.2} mrad, held {:.0} ms",
                         a.id,
                         err * 1e3,
+                        rms * 1e3,
                         goal_err * 1e3,
                         a.lag_total_ns as f64 * 1e-6
                     );

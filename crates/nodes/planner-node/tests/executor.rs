@@ -169,7 +169,18 @@ fn a_move_is_done_only_when_the_measured_state_reaches_the_goal() {
     let (e, _) = rig.run(7, WATCHDOG, 0, |cmd| cmd.unwrap_or(0.5));
     let e = e.expect("an outcome");
     assert_eq!(e.code, CODE_TRAJECTORY_DONE, "{}", e.text.as_str());
-    assert!(e.text.as_str().contains("goal err"), "{}", e.text.as_str());
+    // "done 7: max X rms Y goal Z mrad, held N ms": the RMS tracking error is at most the max.
+    let text = e.text.as_str();
+    let number_after = |key: &str| -> f64 {
+        text.split(key)
+            .nth(1)
+            .and_then(|t| t.split_whitespace().next())
+            .and_then(|t| t.parse().ok())
+            .unwrap_or_else(|| panic!("no `{key}` in {text}"))
+    };
+    let (max, rms, goal) = (number_after("max "), number_after("rms "), number_after("goal "));
+    assert!(rms > 0.0 && rms <= max, "{text}");
+    assert!(goal >= 0.0, "{text}");
     rig.finish();
 }
 
@@ -284,7 +295,7 @@ fn the_clock_waits_for_a_module_that_lags_behind() {
     let held: f64 = e
         .text
         .as_str()
-        .split("clock held ")
+        .split("held ")
         .nth(1)
         .and_then(|t| t.split_whitespace().next())
         .and_then(|t| t.parse().ok())
