@@ -117,6 +117,28 @@ fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
             "{out}"
         );
     }
+    // The summary's table carries the same ratio per driver (from its last heartbeat), and
+    // "-" for the processes that do not count it.
+    for k in [1, 2] {
+        let printed: f64 = out
+            .lines()
+            .find(|l| l.contains(&format!("[module {k}]: feed-forward from the previous")))
+            .and_then(|l| l.split(" cycles (").nth(1))
+            .and_then(|t| t.split_whitespace().next())
+            .and_then(|t| t.parse().ok())
+            .unwrap_or_else(|| panic!("no feed-forward line of module {k}: {out}"));
+        let row = out
+            .lines()
+            .find(|r| r.trim_start().starts_with(&format!("driver-{k} ")))
+            .unwrap();
+        let table: f64 = row.split_whitespace().nth(5).unwrap().parse().unwrap();
+        assert!((table - printed).abs() < 1.0, "{row}: {printed} %\n{out}");
+    }
+    let planner = out
+        .lines()
+        .find(|r| r.trim_start().starts_with("planner "))
+        .unwrap();
+    assert_eq!(planner.split_whitespace().nth(5), Some("-"), "{planner}");
     assert!(out.contains("shared memory: clean"), "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
 }

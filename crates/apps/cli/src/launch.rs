@@ -230,17 +230,19 @@ fn print_summary(
 ) {
     println!("summary: {:.2} s", s.elapsed.as_secs_f64());
     println!(
-        "  {:<12} {:>9} {:>8} {:>13} {:>9}  {:<9} ended",
-        "process", "cycles", "missed", "late/overrun", "restarts", "sched"
+        "  {:<12} {:>9} {:>8} {:>13} {:>9} {:>9}  {:<9} ended",
+        "process", "cycles", "missed", "late/overrun", "restarts", "fresh ff", "sched"
     );
     for p in &s.processes {
         println!(
-            "  {:<12} {:>9} {:>8} {:>13} {:>9}  {:<9} {}",
+            "  {:<12} {:>9} {:>8} {:>13} {:>9} {:>9}  {:<9} {}",
             p.name,
             p.cycles,
             p.missed_cycles,
             format!("{}/{}", p.missed_late_wakeup, p.missed_overrun),
             p.restarts,
+            p.fresh_inputs
+                .map_or("-".to_string(), |r| format!("{:.2} %", 100.0 * r)),
             p.scheduling,
             p.ended
         );

@@ -65,6 +65,7 @@ impl crate::Launch {
                 missed_cycles: p.last_heartbeat.map_or(0, |h| h.missed_cycles),
                 missed_late_wakeup: p.last_heartbeat.map_or(0, |h| h.missed_late_wakeup),
                 missed_overrun: p.last_heartbeat.map_or(0, |h| h.missed_overrun),
+                fresh_inputs: p.last_heartbeat.and_then(|h| h.fresh_input_ratio()),
                 scheduling: p
                     .last_heartbeat
                     .map_or(String::new(), |h| match h.rt_policy() {

@@ -20,6 +20,9 @@ pub struct ProcessSummary {
     pub missed_overrun: u64,
     /// Scheduling of its loop thread (`fifo 50`, `other`), from its last heartbeat.
     pub scheduling: String,
+    /// Share of its cycles whose input was the freshest possible (a driver host: the
+    /// feed-forward from its previous state), from its last heartbeat; `None` where not counted.
+    pub fresh_inputs: Option<f64>,
     /// SCHED_FIFO was asked for and refused, with the errno's name.
     pub rt_refused: Option<String>,
     /// How it ended.

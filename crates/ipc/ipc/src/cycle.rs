@@ -160,6 +160,7 @@ pub struct HeartbeatSender {
     name: FixedStr<48>,
     pid: u32,
     started: Instant,
+    inputs: std::sync::Arc<crate::node::InputCounter>,
 }
 
 impl HeartbeatSender {
@@ -169,9 +170,13 @@ impl HeartbeatSender {
     /// [`try_fifo`](crate::realtime::try_fifo) (see [`crate::realtime::fill`]).
     pub fn send(&mut self, state: NodeRunState, stats: &CycleStats) -> Result<(), SendError> {
         let (name, pid, uptime) = (self.name, self.pid, duration_ns(self.started.elapsed()));
+        let [fresh, older, missing] = self.inputs.get();
         self.publisher.publish_with(|hb| {
             stats.fill(hb);
             crate::realtime::fill(hb);
+            hb.inputs_fresh = fresh;
+            hb.inputs_older = older;
+            hb.inputs_missing = missing;
             hb.node_name = name;
             hb.pid = pid;
             hb.state = state as u8;
@@ -279,6 +284,7 @@ impl Node {
             name: FixedStr::new(&self.name),
             pid: std::process::id(),
             started: self.started,
+            inputs: self.inputs.clone(),
         })
     }
 

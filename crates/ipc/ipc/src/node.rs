@@ -371,9 +371,28 @@ pub struct Node {
     stop: Cell<bool>,
     lockstep: Cell<Option<u8>>,
     wait: Cell<crate::wait::WaitStrategy>,
+    pub(crate) inputs: std::sync::Arc<InputCounter>,
     // Declared last: dropped after `inner`. Every port holds a clone too, so the check runs
     // once the node and all its ports are gone, whatever the drop order.
     pub(crate) release: std::sync::Arc<DomainRelease>,
+}
+
+/// The input counts of [`Node::report_inputs`], shared with the node's heartbeat senders.
+#[derive(Debug, Default)]
+pub(crate) struct InputCounter([std::sync::atomic::AtomicU64; 3]);
+
+impl InputCounter {
+    fn set(&self, v: [u64; 3]) {
+        for (a, v) in self.0.iter().zip(v) {
+            a.store(v, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+
+    pub(crate) fn get(&self) -> [u64; 3] {
+        self.0
+            .each_ref()
+            .map(|a| a.load(std::sync::atomic::Ordering::Relaxed))
+    }
 }
 
 /// On drop, removes the domain's persistent node counter once no node of the arm is left, so
@@ -464,6 +483,7 @@ impl Node {
             stop: Cell::new(false),
             lockstep: Cell::new(None),
             wait: Cell::new(crate::wait::WaitStrategy::Event),
+            inputs: std::sync::Arc::default(),
         };
         if opts.handle_signals {
             // iceoryx2 installs its handler on first use; do it now, not at the first wait,
@@ -495,6 +515,13 @@ impl Node {
     /// The node's wait strategy.
     pub fn wait_strategy(&self) -> crate::wait::WaitStrategy {
         self.wait.get()
+    }
+
+    /// Reports how fresh the loop's inputs were so far, carried by every heartbeat from now on
+    /// (`Heartbeat::inputs_*`; the launch summary shows the ratio): totals of cycles whose
+    /// input was the freshest possible, older, or missing.
+    pub fn report_inputs(&self, fresh: u64, older: u64, missing: u64) {
+        self.inputs.set([fresh, older, missing]);
     }
 
     /// Whether SIGINT/SIGTERM arrived (or a shutdown was requested), without waiting.

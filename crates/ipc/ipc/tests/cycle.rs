@@ -425,3 +425,45 @@ fn the_heartbeat_reports_the_scheduling_in_force_and_a_refusal() {
     drop(watcher);
     assert_no_files(&arm);
 }
+
+/// What a loop reports of its inputs' freshness reaches its heartbeats: counted per cycle,
+/// read back through shared memory, the last one (stopping) with the final counts.
+#[test]
+fn the_heartbeat_carries_the_freshness_of_the_loops_inputs() {
+    let arm = unique_arm("inputs");
+    let ns = Namespace::new(&arm).unwrap();
+    let watcher = quiet_node(&ns, "watcher");
+    let mut monitor = HeartbeatMonitor::new(&watcher).unwrap();
+    let ns2 = ns.clone();
+    // The node stays until its stopping heartbeat was read (its publisher goes with it).
+    let (done, wait_done) = std::sync::mpsc::channel::<()>();
+    let counting = std::thread::spawn(move || {
+        let node = quiet_node(&ns2, "counting");
+        let mut o = CycleOptions::new(Duration::from_millis(1));
+        o.max_cycles = Some(300);
+        let (mut fresh, mut older, mut missing) = (0, 0, 0);
+        node.run_cycle(&o, |c| {
+            match c.index % 4 {
+                0 => missing += 1,
+                1 => older += 1,
+                _ => fresh += 1,
+            }
+            node.report_inputs(fresh, older, missing);
+            Ok::<_, pbt_ipc::SendError>(Flow::Continue)
+        })
+        .unwrap();
+        let _ = wait_done.recv();
+    });
+    let hb = stopping_heartbeat(&mut monitor, "counting");
+    done.send(()).unwrap();
+    counting.join().unwrap();
+    assert_eq!(
+        (hb.inputs_fresh, hb.inputs_older, hb.inputs_missing),
+        (150, 75, 75)
+    );
+    assert_eq!(hb.fresh_input_ratio(), Some(0.5));
+    assert_eq!(Heartbeat::default().fresh_input_ratio(), None);
+    drop(monitor);
+    drop(watcher);
+    assert_no_files(&arm);
+}

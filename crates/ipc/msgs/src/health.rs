@@ -103,7 +103,8 @@ message! {
     ///
     /// v2 (after v1): missed slots split by cause ([`Heartbeat::missed_late_wakeup`],
     /// [`Heartbeat::missed_overrun`]) and the real-time scheduling of the loop thread.
-    pub struct Heartbeat = "pbt::Heartbeat.v2", qos = qos::HEARTBEAT;
+    /// v3: how fresh each cycle's input was ([`Heartbeat::inputs_fresh`] and after it).
+    pub struct Heartbeat = "pbt::Heartbeat.v3", qos = qos::HEARTBEAT;
     {
         /// Sequence and send time.
         pub header: Header,
@@ -154,6 +155,14 @@ message! {
         pub pad1: u8,
         /// `errno` of the refused request (`EPERM` = 1), 0 when granted or none asked.
         pub rt_errno: u32,
+        /// Cycles whose input from upstream was the freshest possible (a driver host: the
+        /// feed-forward computed from the state it published the cycle before). The three
+        /// `inputs_*` are 0 in a process that does not count them.
+        pub inputs_fresh: u64,
+        /// Cycles whose input was older than that (the fresh one did not come in time).
+        pub inputs_older: u64,
+        /// Cycles with no input that fit (stale, or for another mode).
+        pub inputs_missing: u64,
     }
 }
 
@@ -183,6 +192,9 @@ impl Default for Heartbeat {
             rt_requested: 0,
             pad1: 0,
             rt_errno: 0,
+            inputs_fresh: 0,
+            inputs_older: 0,
+            inputs_missing: 0,
         }
     }
 }
@@ -196,6 +208,12 @@ impl Heartbeat {
     /// The scheduling policy of the loop thread.
     pub fn rt_policy(&self) -> RtPolicy {
         RtPolicy::from_code(self.rt_policy)
+    }
+
+    /// The share of cycles with the freshest input `[0, 1]`; `None` where none were counted.
+    pub fn fresh_input_ratio(&self) -> Option<f64> {
+        let all = self.inputs_fresh + self.inputs_older + self.inputs_missing;
+        (all > 0).then(|| self.inputs_fresh as f64 / all as f64)
     }
 
     /// `Some(errno)` when the node asked for real-time scheduling and did not get it (for the

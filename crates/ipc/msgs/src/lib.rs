@@ -1,7 +1,7 @@
 //! Every message that crosses a process boundary in pbt, the service names and their QoS.
 //!
 //! Messages are `#[repr(C)]`, fixed-size, `Copy` and [`ZeroCopySend`](iceoryx2::prelude::ZeroCopySend)
-//! with an explicit, versioned iceoryx2 type name (`"pbt::ModuleState.v1"`, `"pbt::Heartbeat.v2"`;
+//! with an explicit, versioned iceoryx2 type name (`"pbt::ModuleState.v1"`, `"pbt::Heartbeat.v3"`;
 //! each message has its own version, bumped when its layout or meaning changes): an old process
 //! meeting a new one fails with "incompatible message version" (see `pbt-ipc`) instead of reading
 //! garbage. Every message starts with a [`Header`] (sequence number, monotonic time stamp) and
@@ -117,7 +117,7 @@ layouts! {
     TrajectorySegment => 1112, 8;
     PlannerRequest => 456, 8;
     PlannerReply => 35792, 8;
-    Heartbeat => 304, 8;
+    Heartbeat => 328, 8;
     Event => 152, 8;
     WorldState => 1512, 8;
     HostState => 216, 8;
@@ -360,7 +360,7 @@ mod tests {
     fn layouts_and_names_are_consistent() {
         check_layouts().unwrap();
         assert_eq!(layout_of("pbt::ModuleState.v1").map(|l| l.size), Some(304));
-        assert_eq!(layout_of("pbt::Heartbeat.v2").map(|l| l.size), Some(304));
+        assert_eq!(layout_of("pbt::Heartbeat.v3").map(|l| l.size), Some(328));
         assert_eq!(layout_of("pbt::Heartbeat.v1"), None);
         assert_eq!(split_type_name("pbt::Event.v12"), Some(("pbt::Event", 12)));
         assert_eq!(split_type_name("Event"), None);

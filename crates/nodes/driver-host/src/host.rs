@@ -987,6 +987,7 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
         // 3. Commands, events and the dynamics process's feed-forward.
         st.receive(&ports, now);
         st.apply_feed_forward(&ports, &mut dynamics, now, joints);
+        node.report_inputs(st.ff.matched, st.ff.older, st.ff.none);
         // 4. Limits, interlock, watchdog → motor commands → write.
         let commands = st.ctl.commands(now);
         if failure.is_none() {
