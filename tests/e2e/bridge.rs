@@ -170,8 +170,8 @@ fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_wri
     l.wait_for("restarted bridge");
     assert_ne!(l.ready_pid("bridge"), arm_bridge);
     let sequence = |json_line: &str| -> u64 {
-        let v: serde_json::Value = serde_json::from_str(json_line)
-            .unwrap_or_else(|e| panic!("{e}: {json_line}"));
+        let v: serde_json::Value =
+            serde_json::from_str(json_line).unwrap_or_else(|e| panic!("{e}: {json_line}"));
         v["header"]["sequence"].as_u64().unwrap()
     };
     let near_now = Command::new(bin_dir().join("pbt"))

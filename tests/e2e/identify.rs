@@ -296,7 +296,10 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
                 .unwrap_or_else(|| panic!("{rest}"))
         };
         let rms = rest.split("RMS ").nth(1).map(number);
-        (number(rest), rms.unwrap_or_else(|| panic!("no RMS in {rest}")))
+        (
+            number(rest),
+            rms.unwrap_or_else(|| panic!("no RMS in {rest}")),
+        )
     };
     let (model, identified) = (excite_error(&out, 5), excite_error(&out_id, 4));
     eprintln!(

@@ -1429,7 +1429,11 @@ fn two_lockstep_runs_of_the_demo_publish_the_same_module_states_bit_for_bit_one_
     )
     .unwrap();
     let said = String::from_utf8_lossy(&o.stdout).to_string();
-    assert!(o.status.success(), "{said}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let v: serde_json::Value = serde_json::from_str(&said).unwrap();
     let bottle = scene_object_mass("configs/scenes/demo.toml", "bottle");
     assert_eq!(v["gripper_reported_kg"].as_f64(), Some(bottle), "{said}");
@@ -1438,7 +1442,9 @@ fn two_lockstep_runs_of_the_demo_publish_the_same_module_states_bit_for_bit_one_
         v["std_kg"].as_f64().unwrap(),
         v["duration_s"].as_f64().unwrap(),
     );
-    eprintln!("payload: {mass:.4} ± {std:.4} kg from {seconds:.1} s holding the {bottle} kg bottle");
+    eprintln!(
+        "payload: {mass:.4} ± {std:.4} kg from {seconds:.1} s holding the {bottle} kg bottle"
+    );
     assert!(seconds > 2.0, "{said}");
     assert!(
         (mass - bottle).abs() < 0.05 * bottle,

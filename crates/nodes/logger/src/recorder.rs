@@ -335,8 +335,10 @@ impl Recorder {
         } else {
             vec![0.0; host_dof]
         };
+        let geometry = Geometry::new(Arm::new(spec), opts.geometry);
+        let geometry_period_ns = geometry.period_ns();
         Ok(Self {
-            geometry: Geometry::new(Arm::new(spec), opts.geometry),
+            geometry,
             planned: crate::geometry::PlannedPaths::new(Arm::new(spec)),
             modules,
             ee: ScalarSeries::new(
@@ -405,7 +407,7 @@ impl Recorder {
             last_log_ns: [0; 8],
             suppressed: 0,
             seen: BTreeSet::new(),
-            world: crate::world::WorldView::default(),
+            world: crate::world::WorldView::new(geometry_period_ns),
             spec: spec.clone(),
             rec,
         })
@@ -933,6 +935,7 @@ impl Recorder {
         self.events.flush(&self.rec)?;
         self.log.flush(&self.rec)?;
         self.geometry.flush(&self.rec)?;
+        self.world.flush(&self.rec)?;
         if let Some(oldest) = self.oldest_unflushed_ns.take() {
             self.stats
                 .flush_lag

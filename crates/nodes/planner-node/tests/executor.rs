@@ -178,7 +178,11 @@ fn a_move_is_done_only_when_the_measured_state_reaches_the_goal() {
             .and_then(|t| t.parse().ok())
             .unwrap_or_else(|| panic!("no `{key}` in {text}"))
     };
-    let (max, rms, goal) = (number_after("max "), number_after("rms "), number_after("goal "));
+    let (max, rms, goal) = (
+        number_after("max "),
+        number_after("rms "),
+        number_after("goal "),
+    );
     assert!(rms > 0.0 && rms <= max, "{text}");
     assert!(goal >= 0.0, "{text}");
     rig.finish();
