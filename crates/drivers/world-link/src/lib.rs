@@ -245,8 +245,12 @@ impl Drop for WorldClient {
 }
 
 /// A world measurement older than this is a timeout for a plugin `[ms]`, once the plugin has also
-/// polled [`WORLD_SILENT_POLLS`] times without a new step.
-pub const WORLD_SILENT_MS: u64 = 100;
+/// polled [`WORLD_SILENT_POLLS`] times without a new step. A world that died is found at once
+/// (the next send to its socket is refused: [`LinkError::Gone`]); this is for a world that lives
+/// but does not step. It is a second, not less: a virtual machine's host takes one vCPU away for
+/// 100 ms and more while the other runs (measured here: 30–44 % steal), which froze the world's
+/// physics while its drivers kept polling, and the simulated arm stands still meanwhile.
+pub const WORLD_SILENT_MS: u64 = 1000;
 
 /// Polls without a new step that a silence needs besides [`WORLD_SILENT_MS`]: a machine that
 /// stalls as a whole (a virtual machine whose CPUs are taken away, a suspended laptop) stalls the

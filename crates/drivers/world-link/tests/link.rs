@@ -107,34 +107,35 @@ fn a_feed_says_when_the_world_went_silent() {
     server.send_state(&state(1, 2)).unwrap();
     std::thread::sleep(Duration::from_millis(5));
     assert_eq!(feed.refresh(t0).unwrap().step, 2);
-    // A driver that itself did not run for 150 ms (the whole machine stalled) sees no silence
+    assert_eq!(pbt_world_link::WORLD_SILENT_MS, 1000);
+    // A driver that itself did not run for 1.5 s (the whole machine stalled) sees no silence
     // on its first polls after it: the world had no chance to step either.
     let polls = pbt_world_link::WORLD_SILENT_POLLS as u64;
     for i in 1..polls {
-        assert!(feed.refresh(t0 + 150_000_000 + i).is_ok(), "poll {i}");
+        assert!(feed.refresh(t0 + 1_500_000_000 + i).is_ok(), "poll {i}");
     }
     // The world steps as soon as the machine runs again: the silence starts over.
     server.send_state(&state(1, 3)).unwrap();
     std::thread::sleep(Duration::from_millis(5));
-    let t0 = t0 + 200_000_000;
+    let t0 = t0 + 2_000_000_000;
     assert_eq!(feed.refresh(t0).unwrap().step, 3);
-    // Polled every millisecond: 100 ms without a new step is still within WORLD_SILENT_MS;
-    // 101 ms is not.
-    for ms in 1..=100 {
+    // Polled every millisecond: 1000 ms without a new step (a vCPU taken away from the world
+    // while the driver runs) is still within WORLD_SILENT_MS; 1001 ms is not.
+    for ms in 1..=1000 {
         assert!(feed.refresh(t0 + ms * 1_000_000 - 1).is_ok(), "{ms} ms");
     }
-    let e = feed.refresh(t0 + 101_000_000).unwrap_err();
+    let e = feed.refresh(t0 + 1_001_000_000).unwrap_err();
     assert!(
-        matches!(e, pbt_world_link::LinkError::Silent { ms: 101, step: 3 }),
+        matches!(e, pbt_world_link::LinkError::Silent { ms: 1001, step: 3 }),
         "{e}"
     );
     assert_eq!(
         e.to_string(),
-        "the world process has been silent for 101 ms (last step 3)"
+        "the world process has been silent for 1001 ms (last step 3)"
     );
     // A new step ends the silence.
     server.send_state(&state(1, 4)).unwrap();
     std::thread::sleep(Duration::from_millis(5));
-    assert_eq!(feed.refresh(t0 + 200_000_000).unwrap().step, 4);
+    assert_eq!(feed.refresh(t0 + 2_000_000_000).unwrap().step, 4);
     std::fs::remove_dir_all(&d).unwrap();
 }
