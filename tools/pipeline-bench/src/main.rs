@@ -16,11 +16,11 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use pbt_ipc::iceoryx2::prelude::CallbackProgression;
 use pbt_ipc::Node;
-use pbt_msgs::{monotonic_ns, DynamicsOutput, ModuleState, Namespace, MODE_BENDING};
+use pbt_msgs::{monotonic_ns, ModuleState, Namespace, MODE_BENDING};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 #[derive(Parser)]
 #[command(
@@ -193,7 +193,23 @@ fn main() -> Result<()> {
     Ok(())
 }
 
+/// One dynamics output as the receiving thread took it: the state sequence of unit 1 it was
+/// computed from, when it arrived, and the process's own stamps `[ns]`.
+struct Arrival {
+    seq: u64,
+    at_ns: u64,
+    woke_ns: u64,
+    computed_ns: u64,
+}
+
 /// One round of one path: its own namespace and processes, `seconds` of states after a warm-up.
+///
+/// The states go out on an exact 1/`rate_hz` schedule (`clock_nanosleep` to each slot, as a
+/// driver host's loop does), and a second thread sleeps on the outputs' wake-up and stamps each
+/// as it arrives. (A first version published from the thread that also waited for the outputs on
+/// an iceoryx2 WaitSet, whose timeout wakes up to a millisecond late: half of its slots were
+/// more than 0.5 ms late and one in nine came less than 0.5 ms after the one before, a burst the
+/// event-woken processes took as one state; those were the "superseded" 10 %.)
 fn measure(
     args: &Args,
     spec: &pbt_model::ArmSpec,
@@ -207,7 +223,6 @@ fn measure(
     let states = (1..=spec.n_units())
         .map(|k| Ok(node.publisher(&ns.module_state(k)?)?))
         .collect::<Result<Vec<_>>>()?;
-    let dynamics = node.waking_subscriber(&ns.dynamics())?;
     let mut children = Kill(Vec::new());
     for (prog, extra) in [
         ("pbt-kinematics-node", None),
@@ -230,25 +245,58 @@ fn measure(
                 .with_context(|| format!("starting {}", path.display()))?,
         );
     }
-    let waitset = node.waitset()?;
-    let _guard = dynamics
-        .listener()
-        .map(|l| waitset.attach_notification(l))
-        .transpose()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let period = Duration::from_secs_f64(1.0 / args.rate_hz);
+    // The receiving thread: its own node, asleep on the outputs' wake-up.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel::<Arrival>();
+    let receiver = {
+        let (ns, stop) = (ns.clone(), stop.clone());
+        std::thread::spawn(move || -> Result<()> {
+            let opts = pbt_ipc::NodeOptions {
+                handle_signals: false,
+                ..pbt_ipc::NodeOptions::default()
+            };
+            let node = Node::with_options(&ns, "pipeline-bench-rx", opts)?;
+            let dynamics = node.waking_subscriber(&ns.dynamics())?;
+            let waitset = node.waitset()?;
+            let _guard = dynamics
+                .listener()
+                .map(|l| waitset.attach_notification(l))
+                .transpose()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                while let Some(out) = dynamics.next()? {
+                    let at_ns = monotonic_ns();
+                    let d = out.value();
+                    let _ = tx.send(Arrival {
+                        seq: d.source_state_seq[0],
+                        at_ns,
+                        woke_ns: d.woke_ns,
+                        computed_ns: d.computed_ns,
+                    });
+                }
+                node.wait_events(&waitset, Duration::from_millis(10), |_| {
+                    CallbackProgression::Continue
+                });
+            }
+            Ok(())
+        })
+    };
+    let period_ns = (1e9 / args.rate_hz).round() as u64;
     let mut sent: HashMap<u64, u64> = HashMap::new();
-    let warmup = Duration::from_secs(2);
-    let t0 = Instant::now();
-    let mut next = t0;
+    let warmup_ns = 2_000_000_000u64;
+    let t0 = monotonic_ns();
+    let end = t0 + warmup_ns + (seconds * 1e9) as u64;
+    let mut slot = t0;
     let mut k = 0u64;
     let mut produced = 0u64;
-    let end = t0 + warmup + Duration::from_secs_f64(seconds);
-    while Instant::now() < end {
+    while slot < end {
+        if !node.sleep_until_ns(slot) {
+            bail!("interrupted");
+        }
         // One module state per module per period; unit 1 carries the sequence we match on.
         let stamp = monotonic_ns();
         let th = 0.3 + 0.2 * ((k as f64) * 1e-3).sin();
-        let measuring = Instant::now() > t0 + warmup;
+        let measuring = stamp > t0 + warmup_ns;
         for (i, p) in states.iter().enumerate() {
             let s = ModuleState {
                 module: (i + 1) as u16,
@@ -264,48 +312,35 @@ fn measure(
             }
         }
         k += 1;
-        next += period;
-        // Collect outputs until the next slot, sleeping on the wake-up event.
-        loop {
-            take_outputs(&dynamics, &mut sent, into)?;
-            let now = Instant::now();
-            if now >= next {
-                break;
-            }
-            if !node.wait_events(&waitset, next - now, |_| CallbackProgression::Continue) {
-                bail!("interrupted");
-            }
+        // The next slot after now: a slot this thread overslept is skipped, not sent late in a
+        // burst (a driver host's loop does the same).
+        slot += period_ns;
+        let now = monotonic_ns();
+        if now > slot {
+            slot += (now - slot).div_ceil(period_ns) * period_ns;
         }
     }
-    // The last states' outputs: up to 20 ms more.
-    let drain = Instant::now() + Duration::from_millis(20);
-    while Instant::now() < drain {
-        take_outputs(&dynamics, &mut sent, into)?;
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    // The last states' outputs: 20 ms more.
+    std::thread::sleep(Duration::from_millis(20));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    receiver
+        .join()
+        .map_err(|_| anyhow::anyhow!("the receiving thread panicked"))??;
     drop(children);
-    if produced > 0 && sent.len() as u64 == produced {
+    let mut matched = 0u64;
+    for a in rx.try_iter() {
+        // The first output computed from a state is the one a driver would use.
+        if let Some(t) = sent.remove(&a.seq) {
+            matched += 1;
+            into.total.push(a.at_ns.saturating_sub(t));
+            into.to_process.push(a.woke_ns.saturating_sub(t));
+            into.compute.push(a.computed_ns.saturating_sub(a.woke_ns));
+            into.back.push(a.at_ns.saturating_sub(a.computed_ns));
+        }
+    }
+    if produced > 0 && matched == 0 {
         bail!("no dynamics output matched a state ({trigger}): are the nodes running?");
     }
     into.produced += produced;
-    Ok(())
-}
-
-/// Takes every dynamics output that arrived, matching it to the state it was computed from.
-fn take_outputs(
-    dynamics: &pbt_ipc::Subscriber<DynamicsOutput>,
-    sent: &mut HashMap<u64, u64>,
-    into: &mut Measured,
-) -> Result<()> {
-    while let Some(out) = dynamics.next()? {
-        let now = monotonic_ns();
-        let d = out.value();
-        if let Some(t) = sent.remove(&d.source_state_seq[0]) {
-            into.total.push(now.saturating_sub(t));
-            into.to_process.push(d.woke_ns.saturating_sub(t));
-            into.compute.push(d.computed_ns.saturating_sub(d.woke_ns));
-            into.back.push(now.saturating_sub(d.computed_ns));
-        }
-    }
     Ok(())
 }
