@@ -206,8 +206,8 @@ fn main() -> Result<()> {
         .declare_publisher(KEY)
         .wait()
         .map_err(|e| anyhow!("zenoh publisher: {e}"))?;
-    let _arm = bridge(false)?;
-    let _far = bridge(true)?;
+    let arm = bridge(false)?;
+    let far = bridge(true)?;
     let receiver = Command::new(&exe)
         .args(["--receive", ns.arm()])
         .args(["--zenoh-connect", &format!("tcp/127.0.0.1:{p_zenoh}")])
@@ -257,6 +257,10 @@ fn main() -> Result<()> {
     let burst_s = burst_start.elapsed().as_secs_f64();
     std::thread::sleep(Duration::from_millis(1000));
     let out = receiver.finish()?;
+    // Stopped in order (SIGTERM, then waited for), so that each bridge removes its shared
+    // memory: a SIGKILL left 59 files of the far host's bridge behind per run.
+    far.finish()?;
+    arm.finish()?;
     let _ = std::fs::remove_file(&config);
     let seen: serde_json::Value = serde_json::from_slice(&out.stdout)
         .with_context(|| format!("receiver said {:?}", String::from_utf8_lossy(&out.stdout)))?;
