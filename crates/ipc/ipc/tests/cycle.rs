@@ -442,8 +442,11 @@ fn the_heartbeat_carries_the_freshness_of_the_loops_inputs() {
         let mut o = CycleOptions::new(Duration::from_millis(1));
         o.max_cycles = Some(300);
         let (mut fresh, mut older, mut missing) = (0, 0, 0);
-        node.run_cycle(&o, |c| {
-            match c.index % 4 {
+        // Counted per call: a slot the loop missed under load skips an index.
+        let mut calls = 0u64;
+        node.run_cycle(&o, |_| {
+            calls += 1;
+            match calls % 4 {
                 0 => missing += 1,
                 1 => older += 1,
                 _ => fresh += 1,
