@@ -235,9 +235,14 @@ fn after_an_e_stop_the_move_resumes_from_the_measured_state() {
     let rig = Rig::start("exec-resume", 30.0);
     rig.wait_for_planner();
     rig.send_move(11, 0.5, 0.8);
-    // Free for 100 ms (half the move): the module follows its commands.
-    let (_, seen) = rig.run(11, Duration::from_millis(100), 0, |c| c.unwrap_or(0.5));
-    let last = *seen.last().expect("commands");
+    // Free until it is under way (20 ms at a time, however slow the machine): the module
+    // follows its commands.
+    let start = std::time::Instant::now();
+    let mut last = 0.5;
+    while last <= 0.52 && start.elapsed() < WATCHDOG {
+        let (_, seen) = rig.run(11, Duration::from_millis(20), 0, |c| c.unwrap_or(last));
+        last = seen.last().copied().unwrap_or(last);
+    }
     assert!(last > 0.52 && last < 0.79, "mid-move: {last}");
     // E-stop: the module holds 0.05 rad short of its last command.
     let held = last - 0.05;
