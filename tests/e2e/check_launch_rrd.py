@@ -19,8 +19,8 @@ def main(rrd, modules):
     entities = set(schema.entity_paths())
     indexes = {c.name for c in schema.index_columns()}
     missing = []
-    required = ["/world/arm/planned_path", "/world/arm/ee_trail", "/events", "/arm/manipulability"]
-    required += [f"/modules/{k}/{leaf}" for k in range(1, modules + 1) for leaf in ("q", "q_rate", "mode", "clutch")]
+    required = ["/world/arm/planned_path", "/world/arm/ee_trail", "/events", "/arm/kinematics", "/arm/dynamics"]
+    required += [f"/modules/{k}/{leaf}" for k in range(1, modules + 1) for leaf in ("state", "cmd", "mode", "clutch")]
     for e in required:
         if e not in entities:
             missing.append(e)

@@ -1007,6 +1007,16 @@ fn the_default_demo_grasps_places_and_folds_and_a_grasp_on_nothing_or_a_place_in
     // (0, −0.33) − (0.33045, 0) in x, y and not in z (it stands on a surface as high as the table).
     check_object_in_recording(&dir, &rrd, "bottle", [-0.33045, -0.33, 0.0]);
     std::fs::remove_dir_all(&dir).unwrap();
+    // Every topic at full rate in at most 100 B per joint-sample (the logger's own count: the
+    // file's bytes over two joints per module state recorded).
+    let per = out
+        .split(" B per joint-sample")
+        .next()
+        .and_then(|s| s.rsplit(", ").next())
+        .and_then(|s| s.trim().parse::<f64>().ok())
+        .unwrap_or_else(|| panic!("no 'B per joint-sample' in the logger's summary: {out}"));
+    eprintln!("the default demo recorded {per} B per joint-sample");
+    assert!(per <= 100.0, "{per} B per joint-sample: {out}");
     // The config's `[launch] task`: configs/tasks/two_module_demo.toml.
     assert!(out.contains("task: 7/7 steps"), "{out}");
     assert!(out.contains("task   3/7 bend over the screen"), "{out}");

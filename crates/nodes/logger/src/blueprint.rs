@@ -5,8 +5,44 @@
 use pbt_model::ArmSpec;
 use rerun::blueprint::{
     Blueprint, ContainerLike, Grid, Horizontal, Spatial3DView, StateTimelineView, Tabs,
-    TextLogView, TimeSeriesView, Vertical,
+    TextLogView, TimeSeriesView, Vertical, VisualizableArchetype as _, VisualizerComponentMapping,
 };
+
+use crate::columns::record_component;
+use crate::recorder::{
+    motors_of, COMMAND_ARCHETYPE, DYNAMICS_ARCHETYPE, KINEMATICS_ARCHETYPE, STATE_ARCHETYPE,
+};
+
+/// One field of a full-rate record on a plot: entity, archetype, field, line names.
+struct Line<'a> {
+    entity: String,
+    archetype: &'a str,
+    field: String,
+    names: Vec<String>,
+}
+
+/// A plot of record fields (each mapped onto `Scalars:scalars` of its entity) and of plain
+/// `Scalars` entities.
+fn record_series(name: &str, lines: &[Line<'_>], plain: &[String]) -> ContainerLike {
+    let contents = lines
+        .iter()
+        .map(|l| l.entity.clone())
+        .chain(plain.iter().cloned())
+        .collect::<Vec<_>>();
+    let mut view = TimeSeriesView::new(name).with_contents(contents);
+    for l in lines {
+        let visualizer = rerun::SeriesLines::new()
+            .with_names(l.names.iter().map(String::as_str))
+            .visualizer()
+            .with_mappings([VisualizerComponentMapping::new_source_component(
+                "Scalars:scalars",
+                record_component(l.archetype, &l.field),
+            )
+            .into()]);
+        view = view.with_overrides(l.entity.as_str(), [visualizer]);
+    }
+    view.into()
+}
 
 fn series(name: &str, contents: &[String]) -> ContainerLike {
     TimeSeriesView::new(name)
@@ -20,24 +56,85 @@ fn lanes(name: &str, contents: &[String]) -> ContainerLike {
         .into()
 }
 
-fn module_tab(k: usize) -> ContainerLike {
+fn module_tab(k: usize, spec: &ArmSpec) -> ContainerLike {
     let m = |leaf: &str| format!("/modules/{k}/{leaf}");
+    let pair = |a: &str, b: &str| vec![a.to_string(), b.to_string()];
+    let (phi, theta) = (format!("φ{k}"), format!("θ{k}"));
+    let (motors, _) = motors_of(spec, k);
+    let line = |leaf: &str, archetype, field: &str, names| Line {
+        entity: if leaf.starts_with('/') {
+            leaf.to_string()
+        } else {
+            m(leaf)
+        },
+        archetype,
+        field: field.to_string(),
+        names,
+    };
     Grid::new([
-        series(
+        record_series(
             &format!("module {k}: φ, θ measured and commanded [rad]"),
-            &[m("q"), m("cmd/q")],
+            &[
+                line("state", STATE_ARCHETYPE, "q", pair(&phi, &theta)),
+                line(
+                    "cmd",
+                    COMMAND_ARCHETYPE,
+                    "q",
+                    pair(&format!("{phi} set"), &format!("{theta} set")),
+                ),
+            ],
+            &[],
         ),
-        series(
+        record_series(
             &format!("module {k}: rates measured and commanded [rad/s]"),
-            &[m("q_rate"), m("cmd/q_rate")],
+            &[
+                line(
+                    "state",
+                    STATE_ARCHETYPE,
+                    "q_rate",
+                    pair(&format!("dφ{k}/dt"), &format!("dθ{k}/dt")),
+                ),
+                line(
+                    "cmd",
+                    COMMAND_ARCHETYPE,
+                    "q_rate",
+                    pair(&format!("dφ{k}/dt set"), &format!("dθ{k}/dt set")),
+                ),
+            ],
+            &[],
         ),
-        series(
-            &format!("module {k}: torques, feed-forward, motor limits [N·m]"),
-            &[m("torque/**"), m("cmd/torque_ff")],
+        record_series(
+            &format!("module {k}: joint torques and feed-forward [N·m]"),
+            &[
+                line(
+                    "/arm/dynamics",
+                    DYNAMICS_ARCHETYPE,
+                    &format!("joint_torque_{k}"),
+                    pair(&format!("τ{phi}"), &format!("τ{theta}")),
+                ),
+                line(
+                    "cmd",
+                    COMMAND_ARCHETYPE,
+                    "torque_ff",
+                    pair(&format!("τ{phi} ff"), &format!("τ{theta} ff")),
+                ),
+            ],
+            &[],
         ),
-        series(
+        record_series(
+            &format!("module {k}: motor torques and peak limits [N·m]"),
+            &[line(
+                "/arm/dynamics",
+                DYNAMICS_ARCHETYPE,
+                &format!("motor_torque_{k}"),
+                motors.clone(),
+            )],
+            &[m("motor_torque_limit")],
+        ),
+        record_series(
             &format!("module {k}: motor currents [A]"),
-            &[m("motor_current")],
+            &[line("state", STATE_ARCHETYPE, "motor_current", motors)],
+            &[],
         ),
         series(
             &format!("module {k}: motor temperatures [°C]"),
@@ -65,17 +162,41 @@ fn module_tab(k: usize) -> ContainerLike {
 /// The layout for an arm of `spec`'s units.
 pub fn layout(spec: &ArmSpec) -> Blueprint {
     let n = spec.n_units();
-    let mut tabs: Vec<ContainerLike> = (1..=n).map(module_tab).collect();
+    let mut tabs: Vec<ContainerLike> = (1..=n).map(|k| module_tab(k, spec)).collect();
     let modes: Vec<String> = (1..=n)
         .flat_map(|k| [format!("/modules/{k}/mode"), format!("/modules/{k}/clutch")])
         .collect();
     tabs.push(
         Grid::new([
-            series("end effector [m]", &["/arm/ee_position".into()]),
-            series("manipulability", &["/arm/manipulability".into()]),
-            series(
+            record_series(
+                "end effector [m]",
+                &[Line {
+                    entity: "/arm/kinematics".into(),
+                    archetype: KINEMATICS_ARCHETYPE,
+                    field: "ee_position".into(),
+                    names: vec!["x".into(), "y".into(), "z".into()],
+                }],
+                &[],
+            ),
+            record_series(
+                "manipulability",
+                &[Line {
+                    entity: "/arm/kinematics".into(),
+                    archetype: KINEMATICS_ARCHETYPE,
+                    field: "manipulability".into(),
+                    names: vec!["manipulability".into()],
+                }],
+                &[],
+            ),
+            record_series(
                 "smallest motor torque margin (0 = at the peak torque)",
-                &["/arm/min_torque_margin".into()],
+                &[Line {
+                    entity: "/arm/dynamics".into(),
+                    archetype: DYNAMICS_ARCHETYPE,
+                    field: "min_torque_margin".into(),
+                    names: vec!["min margin".into()],
+                }],
+                &[],
             ),
             lanes("modes and clutches", &modes),
         ])

@@ -32,30 +32,34 @@ impl RowTime {
     }
 }
 
-/// The two index columns of a buffer.
+/// The index columns of a buffer: `stamp`, and `seq` unless left out.
 #[derive(Debug, Default)]
 struct Index {
     stamps: Vec<i64>,
     seqs: Vec<i64>,
+    without_seq: bool,
 }
 
 impl Index {
     fn push(&mut self, t: RowTime) {
         self.stamps.push(t.stamp_ns);
-        self.seqs.push(t.seq);
+        if !self.without_seq {
+            self.seqs.push(t.seq);
+        }
     }
 
     fn len(&self) -> usize {
         self.stamps.len()
     }
 
-    fn take(&mut self) -> [TimeColumn; 2] {
+    fn take(&mut self) -> Vec<TimeColumn> {
         let stamps = std::mem::take(&mut self.stamps);
-        let seqs = std::mem::take(&mut self.seqs);
-        [
-            TimeColumn::new_duration_nanos(TIMELINE_STAMP, stamps),
-            TimeColumn::new_sequence(TIMELINE_SEQ, seqs),
-        ]
+        let mut columns = vec![TimeColumn::new_duration_nanos(TIMELINE_STAMP, stamps)];
+        if !self.without_seq {
+            let seqs = std::mem::take(&mut self.seqs);
+            columns.push(TimeColumn::new_sequence(TIMELINE_SEQ, seqs));
+        }
+        columns
     }
 }
 
@@ -436,15 +440,155 @@ pub fn log_clear(rec: &RecordingStream, path: &str, t: RowTime) -> Result<(), Lo
 }
 
 /// The index columns of a single row.
-pub fn index_of(t: RowTime) -> [TimeColumn; 2] {
+pub fn index_of(t: RowTime) -> Vec<TimeColumn> {
     index_of_rows(&[t])
 }
 
 /// The index columns of several rows.
-pub fn index_of_rows(times: &[RowTime]) -> [TimeColumn; 2] {
+pub fn index_of_rows(times: &[RowTime]) -> Vec<TimeColumn> {
     let mut i = Index::default();
     for &t in times {
         i.push(t);
     }
     i.take()
+}
+
+/// How a [`RecordSeries`] field stores its values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Precision {
+    /// `Float64`: the measured joint positions, which read back exactly as published.
+    F64,
+    /// `Float32`: rates, currents, setpoints, torques: 7 digits plot them, in half the bytes.
+    F32,
+}
+
+#[derive(Debug)]
+struct Field {
+    name: String,
+    precision: Precision,
+    width: usize,
+    values: Vec<f64>,
+}
+
+/// The component a [`RecordSeries`] field is stored as: `ARCHETYPE:FIELD`.
+pub fn record_component(archetype: &str, field: &str) -> String {
+    format!("{archetype}:{field}")
+}
+
+/// Every full-rate scalar of one message on one entity, one row per sample. The fields share
+/// the row (its row id and both time stamps, which cost more than two values when every field
+/// is an entity of its own); each is a component `ARCHETYPE:FIELD` (a rerun `DynamicArchetype`)
+/// with one plot line per value, and the blueprint points each plot at one of them.
+#[derive(Debug)]
+pub struct RecordSeries {
+    path: String,
+    archetype: &'static str,
+    fields: Vec<Field>,
+    index: Index,
+    rows: u64,
+}
+
+impl RecordSeries {
+    /// A series at `path` of the message type `archetype` (e.g. `pbt.ModuleState`) with these
+    /// fields; their widths follow the first row.
+    pub fn new(
+        path: impl Into<String>,
+        archetype: &'static str,
+        fields: &[(&str, Precision)],
+    ) -> Self {
+        Self {
+            path: path.into(),
+            archetype,
+            fields: fields
+                .iter()
+                .map(|&(name, precision)| Field {
+                    name: name.to_string(),
+                    precision,
+                    width: 0,
+                    values: Vec::new(),
+                })
+                .collect(),
+            index: Index::default(),
+            rows: 0,
+        }
+    }
+
+    /// Leaves the `seq` timeline out: for records derived from other topics, whose own
+    /// publisher's sequence numbers mean nothing next to the states' (they stay on `stamp`).
+    pub fn without_seq(mut self) -> Self {
+        self.index.without_seq = true;
+        self
+    }
+
+    /// The entity path.
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// Rows handed to rerun so far plus the ones buffered.
+    pub fn rows(&self) -> u64 {
+        self.rows + self.index.len() as u64
+    }
+
+    /// Adds a row: one slice per field, in the order of [`RecordSeries::new`]. A width
+    /// different from the buffered rows' flushes them first.
+    pub fn push(
+        &mut self,
+        rec: &RecordingStream,
+        t: RowTime,
+        values: &[&[f64]],
+    ) -> Result<(), LogError> {
+        debug_assert_eq!(values.len(), self.fields.len(), "{}", self.path);
+        let changed = self
+            .fields
+            .iter()
+            .zip(values)
+            .any(|(f, v)| f.width != v.len());
+        if changed {
+            self.flush(rec)?;
+            for (f, v) in self.fields.iter_mut().zip(values) {
+                f.width = v.len();
+            }
+        }
+        self.index.push(t);
+        for (f, v) in self.fields.iter_mut().zip(values) {
+            f.values.extend_from_slice(v);
+        }
+        Ok(())
+    }
+
+    /// Hands the buffered rows to rerun as one chunk.
+    pub fn flush(&mut self, rec: &RecordingStream) -> Result<(), LogError> {
+        use rerun::external::arrow::array::{ArrayRef, Float32Array, Float64Array};
+        use rerun::AsComponents as _;
+        let n = self.index.len();
+        if n == 0 {
+            return Ok(());
+        }
+        let mut columns = Vec::with_capacity(self.fields.len());
+        for f in &mut self.fields {
+            let values = std::mem::take(&mut f.values);
+            let array: ArrayRef = match f.precision {
+                Precision::F64 => std::sync::Arc::new(Float64Array::from(values)),
+                Precision::F32 => {
+                    std::sync::Arc::new(values.iter().map(|&v| v as f32).collect::<Float32Array>())
+                }
+            };
+            let field = rerun::ComponentIdentifier::try_new(&f.name)
+                .map_err(|e| LogError::rerun(&self.path, e))?;
+            let batches = rerun::DynamicArchetype::new(self.archetype)
+                .with_component_from_data(field, array)
+                .as_serialized_batches();
+            for b in batches {
+                columns.push(
+                    b.partitioned(std::iter::repeat_n(f.width, n))
+                        .map_err(|e| LogError::rerun(&self.path, e))?,
+                );
+            }
+        }
+        rec.send_columns(self.path.as_str(), self.index.take(), columns)
+            .map_err(|e| LogError::rerun(&self.path, e))?;
+        self.rows += n as u64;
+        Ok(())
+    }
 }

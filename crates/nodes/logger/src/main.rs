@@ -50,9 +50,13 @@ struct Args {
     /// Seconds of end-effector trail.
     #[arg(long, default_value_t = 2.0)]
     trail_s: f64,
-    /// Hand rows to rerun every this many ms [default: 100 with a viewer, 500 for a file].
+    /// Hand rows to rerun every this many ms [default: 100 with a viewer, 2000 for a file].
     #[arg(long)]
     flush_ms: Option<u64>,
+    /// With a file alone: hand the slow series (3D, health, temperatures) to rerun every this
+    /// many ms (with a viewer they go at every flush).
+    #[arg(long, default_value_t = 5000)]
+    slow_flush_ms: u64,
     /// Capacity of the queue between the receiving and the writing thread (samples).
     #[arg(long, default_value_t = 65_536)]
     queue: usize,
@@ -122,6 +126,7 @@ fn main_inner() -> anyhow::Result<()> {
         ..GeometryOptions::default()
     };
     opts.flush = args.flush_ms.map(Duration::from_millis);
+    opts.slow_flush = Duration::from_millis(args.slow_flush_ms);
     opts.queue = args.queue;
     opts.poll = Duration::from_micros(args.poll_us.max(1));
     opts.duration = match args.duration {

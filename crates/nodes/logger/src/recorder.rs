@@ -16,28 +16,35 @@ use pbt_msgs::{
 };
 use rerun::RecordingStream;
 
-use crate::columns::{Level, Rate, RowTime, ScalarSeries, StateSeries, TextSeries};
+use crate::columns::{
+    Level, Precision, Rate, RecordSeries, RowTime, ScalarSeries, StateSeries, TextSeries,
+};
 use crate::entity;
 use crate::error::LogError;
 use crate::geometry::{Geometry, GeometryOptions};
 use crate::receiver::{Counters, Sample, Source, KINDS};
 use crate::stats::Histogram;
 
+/// The message type names the full-rate records are stored under (`ARCHETYPE:FIELD`).
+pub const STATE_ARCHETYPE: &str = "pbt.ModuleState";
+/// See [`STATE_ARCHETYPE`].
+pub const COMMAND_ARCHETYPE: &str = "pbt.ModuleCommand";
+/// See [`STATE_ARCHETYPE`].
+pub const DYNAMICS_ARCHETYPE: &str = "pbt.DynamicsOutput";
+/// See [`STATE_ARCHETYPE`].
+pub const KINEMATICS_ARCHETYPE: &str = "pbt.ArmKinematics";
+
 struct ModuleSeries {
-    q: ScalarSeries,
-    q_rate: ScalarSeries,
-    current: ScalarSeries,
+    /// `q` [φ, θ], `q_rate`, `motor_current` of every state.
+    state: RecordSeries,
     temperature: ScalarSeries,
     mode: StateSeries,
     clutch: StateSeries,
     fault_flags: ScalarSeries,
-    cmd_q: ScalarSeries,
-    cmd_q_rate: ScalarSeries,
-    cmd_torque_ff: ScalarSeries,
+    /// `q`, `q_rate`, `torque_ff` setpoints of every command.
+    cmd: RecordSeries,
     cmd_control: StateSeries,
     cmd_mode_request: StateSeries,
-    torque_joint: ScalarSeries,
-    torque_motor: ScalarSeries,
     torque_limit: ScalarSeries,
     restarts: ScalarSeries,
     missed: ScalarSeries,
@@ -54,51 +61,36 @@ struct ModuleSeries {
 impl ModuleSeries {
     fn new(k: usize, spec: &ArmSpec) -> Self {
         let m = |leaf: &str| entity::module(k, leaf);
-        let (phi, theta) = (format!("φ{k}"), format!("θ{k}"));
         let (motor_names, peak) = motors_of(spec, k);
         let names: Vec<&str> = motor_names.iter().map(String::as_str).collect();
         Self {
-            q: ScalarSeries::new(m("q"), &[&phi, &theta], Rate::Full, false),
-            q_rate: ScalarSeries::new(
-                m("q_rate"),
-                &[&format!("dφ{k}/dt"), &format!("dθ{k}/dt")],
-                Rate::Full,
-                false,
+            state: RecordSeries::new(
+                m("state"),
+                STATE_ARCHETYPE,
+                &[
+                    ("q", Precision::F64),
+                    ("q_rate", Precision::F32),
+                    ("motor_current", Precision::F32),
+                ],
             ),
-            current: ScalarSeries::new(m("motor_current"), &names, Rate::Full, false),
             temperature: ScalarSeries::new(m("motor_temperature"), &names, Rate::OnChange, true),
             mode: StateSeries::new(m("mode")),
             clutch: StateSeries::new(m("clutch")),
             fault_flags: ScalarSeries::new(m("fault_flags"), &["fault bits"], Rate::OnChange, true),
-            cmd_q: ScalarSeries::new(
-                m("cmd/q"),
-                &[&format!("{phi} set"), &format!("{theta} set")],
-                Rate::Full,
-                false,
-            ),
-            cmd_q_rate: ScalarSeries::new(
-                m("cmd/q_rate"),
-                &[&format!("dφ{k}/dt set"), &format!("dθ{k}/dt set")],
-                Rate::Full,
-                false,
-            ),
-            cmd_torque_ff: ScalarSeries::new(
-                m("cmd/torque_ff"),
-                &[&format!("τ{phi} ff"), &format!("τ{theta} ff")],
-                Rate::Full,
-                false,
-            ),
+            cmd: RecordSeries::new(
+                m("cmd"),
+                COMMAND_ARCHETYPE,
+                &[
+                    ("q", Precision::F32),
+                    ("q_rate", Precision::F32),
+                    ("torque_ff", Precision::F32),
+                ],
+            )
+            .without_seq(),
             cmd_control: StateSeries::new(m("cmd/control")),
             cmd_mode_request: StateSeries::new(m("cmd/mode_request")),
-            torque_joint: ScalarSeries::new(
-                m("torque/joint"),
-                &[&format!("τ{phi}"), &format!("τ{theta}")],
-                Rate::Full,
-                false,
-            ),
-            torque_motor: ScalarSeries::new(m("torque/motor"), &names, Rate::Full, false),
             torque_limit: ScalarSeries::new(
-                m("torque/motor_limit"),
+                m("motor_torque_limit"),
                 &names
                     .iter()
                     .map(|n| format!("{n} peak"))
@@ -127,18 +119,15 @@ impl ModuleSeries {
         }
     }
 
-    fn scalars(&mut self) -> [&mut ScalarSeries; 13] {
+    fn records(&mut self) -> [&mut RecordSeries; 2] {
+        [&mut self.state, &mut self.cmd]
+    }
+
+    /// The series that change slowly or are logged at the 3D rate at most.
+    fn scalars(&mut self) -> [&mut ScalarSeries; 5] {
         [
-            &mut self.q,
-            &mut self.q_rate,
-            &mut self.current,
             &mut self.temperature,
             &mut self.fault_flags,
-            &mut self.cmd_q,
-            &mut self.cmd_q_rate,
-            &mut self.cmd_torque_ff,
-            &mut self.torque_joint,
-            &mut self.torque_motor,
             &mut self.torque_limit,
             &mut self.restarts,
             &mut self.missed,
@@ -155,8 +144,21 @@ impl ModuleSeries {
     }
 }
 
+/// The arm's dynamics record: the smallest margin, then each module's joint and motor torques.
+fn dynamics_record(n_units: usize) -> RecordSeries {
+    let names: Vec<(String, String)> = (1..=n_units)
+        .map(|k| (format!("joint_torque_{k}"), format!("motor_torque_{k}")))
+        .collect();
+    let mut fields = vec![("min_torque_margin", Precision::F32)];
+    for (joint, motor) in &names {
+        fields.push((joint.as_str(), Precision::F32));
+        fields.push((motor.as_str(), Precision::F32));
+    }
+    RecordSeries::new(entity::arm("dynamics"), DYNAMICS_ARCHETYPE, &fields).without_seq()
+}
+
 /// Motor names and peak torques of unit `k` in `ModuleState` order: base, linear…, bending….
-fn motors_of(spec: &ArmSpec, k: usize) -> (Vec<String>, Vec<f64>) {
+pub(crate) fn motors_of(spec: &ArmSpec, k: usize) -> (Vec<String>, Vec<f64>) {
     let Some(u) = spec.units.get(k - 1) else {
         return (Vec::new(), Vec::new());
     };
@@ -265,6 +267,10 @@ impl RecorderStats {
 pub struct RecorderOptions {
     /// The 3D part.
     pub geometry: GeometryOptions,
+    /// How often the slow series (3D, health, temperatures, the logger's own counters) go to
+    /// rerun; the full-rate records, events and notes go at every flush. Each hand-over is a
+    /// chunk of ~1 kB of framing per entity, which at 10–50 rows a second outweighs the rows.
+    pub slow_flush: Duration,
 }
 
 /// Turns samples into rerun data.
@@ -274,10 +280,12 @@ pub struct Recorder {
     geometry: Geometry,
     planned: crate::geometry::PlannedPaths,
     modules: Vec<ModuleSeries>,
-    ee: ScalarSeries,
-    manipulability: ScalarSeries,
+    /// `ee_position` and `manipulability` of every valid kinematics output.
+    kinematics: RecordSeries,
     kin_valid: ScalarSeries,
-    min_margin: ScalarSeries,
+    /// `min_torque_margin`, and per module `joint_torque_K` [τφ, τθ] and `motor_torque_K`, of
+    /// every dynamics output.
+    dynamics: RecordSeries,
     nodes: BTreeMap<String, NodeSeries>,
     events: TextSeries,
     log: TextSeries,
@@ -290,6 +298,8 @@ pub struct Recorder {
     host_q: Vec<f64>,
     stats: RecorderStats,
     tick: i64,
+    slow_flush: Duration,
+    last_slow_flush: Instant,
     interval_lag: Histogram,
     oldest_unflushed_ns: Option<u64>,
     last_log_ns: [u64; 8],
@@ -341,30 +351,22 @@ impl Recorder {
             geometry,
             planned: crate::geometry::PlannedPaths::new(Arm::new(spec)),
             modules,
-            ee: ScalarSeries::new(
-                entity::arm("ee_position"),
-                &["x", "y", "z"],
-                Rate::Full,
-                false,
-            ),
-            manipulability: ScalarSeries::new(
-                entity::arm("manipulability"),
-                &["manipulability"],
-                Rate::Full,
-                false,
-            ),
+            kinematics: RecordSeries::new(
+                entity::arm("kinematics"),
+                KINEMATICS_ARCHETYPE,
+                &[
+                    ("ee_position", Precision::F32),
+                    ("manipulability", Precision::F32),
+                ],
+            )
+            .without_seq(),
             kin_valid: ScalarSeries::new(
                 entity::arm("kinematics_valid"),
                 &["valid"],
                 Rate::OnChange,
                 true,
             ),
-            min_margin: ScalarSeries::new(
-                entity::arm("min_torque_margin"),
-                &["min margin"],
-                Rate::Full,
-                false,
-            ),
+            dynamics: dynamics_record(spec.n_units()),
             nodes: BTreeMap::new(),
             events: TextSeries::new(entity::EVENTS),
             log: TextSeries::new(entity::LOGGER_LOG),
@@ -402,6 +404,8 @@ impl Recorder {
             host_q,
             stats: RecorderStats::default(),
             tick: 0,
+            slow_flush: opts.slow_flush,
+            last_slow_flush: Instant::now(),
             interval_lag: Histogram::default(),
             oldest_unflushed_ns: None,
             last_log_ns: [0; 8],
@@ -428,28 +432,19 @@ impl Recorder {
 
     fn rows(&self) -> BTreeMap<String, u64> {
         let mut rows = self.geometry.rows();
-        let mut add = |s: &ScalarSeries| {
-            rows.insert(s.path().to_string(), s.rows());
+        let mut add = |path: &str, n: u64| {
+            rows.insert(path.to_string(), n);
         };
         for m in &self.modules {
-            for s in [
-                &m.q,
-                &m.q_rate,
-                &m.current,
-                &m.temperature,
-                &m.fault_flags,
-                &m.cmd_q,
-                &m.cmd_q_rate,
-                &m.cmd_torque_ff,
-                &m.torque_joint,
-                &m.torque_motor,
-            ] {
-                add(s);
+            for s in [&m.state, &m.cmd] {
+                add(s.path(), s.rows());
+            }
+            for s in [&m.temperature, &m.fault_flags] {
+                add(s.path(), s.rows());
             }
         }
-        add(&self.ee);
-        add(&self.manipulability);
-        add(&self.min_margin);
+        add(self.kinematics.path(), self.kinematics.rows());
+        add(self.dynamics.path(), self.dynamics.rows());
         for (i, m) in self.modules.iter().enumerate() {
             rows.insert(entity::module(i + 1, "mode"), m.mode.rows());
             rows.insert(entity::module(i + 1, "clutch"), m.clutch.rows());
@@ -600,9 +595,6 @@ impl Recorder {
             return Ok(());
         };
         let rec = &self.rec;
-        m.q.push(rec, t, &[s.phi_rad, s.theta_rad])?;
-        m.q_rate
-            .push(rec, t, &[s.phi_rate_rad_s, s.theta_rate_rad_s])?;
         let motors = s.motors();
         if motors.len() != m.motor_names.len() {
             let names: Vec<String> = (0..motors.len())
@@ -613,16 +605,25 @@ impl Recorder {
                         .unwrap_or_else(|| format!("motor{}", j + 1))
                 })
                 .collect();
-            m.current.set_names(names.clone());
             m.temperature.set_names(names);
         }
         let mut buf = [0.0f64; MAX_MOTORS];
         for (b, mo) in buf.iter_mut().zip(motors) {
             *b = f64::from(mo.current_a);
         }
-        m.current.push(rec, t, &buf[..motors.len()])?;
+        m.state.push(
+            rec,
+            t,
+            &[
+                &[s.phi_rad, s.theta_rad],
+                &[s.phi_rate_rad_s, s.theta_rate_rad_s],
+                &buf[..motors.len()],
+            ],
+        )?;
+        // At 0.1 °C, on change: the motors report whole degrees; a simulated thermal model's
+        // drift would otherwise be a row per state.
         for (b, mo) in buf.iter_mut().zip(motors) {
-            *b = f64::from(mo.temperature_c);
+            *b = (f64::from(mo.temperature_c) * 10.0).round() / 10.0;
         }
         m.temperature.push(rec, t, &buf[..motors.len()])?;
         m.mode.push(
@@ -716,11 +717,15 @@ impl Recorder {
             return Ok(());
         };
         let rec = &self.rec;
-        m.cmd_q.push(rec, t, &[c.phi_rad, c.theta_rad])?;
-        m.cmd_q_rate
-            .push(rec, t, &[c.phi_rate_rad_s, c.theta_rate_rad_s])?;
-        m.cmd_torque_ff
-            .push(rec, t, &[c.phi_torque_ff_nm, c.theta_torque_ff_nm])?;
+        m.cmd.push(
+            rec,
+            t,
+            &[
+                &[c.phi_rad, c.theta_rad],
+                &[c.phi_rate_rad_s, c.theta_rate_rad_s],
+                &[c.phi_torque_ff_nm, c.theta_torque_ff_nm],
+            ],
+        )?;
         m.cmd_control.push(t, Control::from_code(c.control).name());
         m.cmd_mode_request.push(
             t,
@@ -739,8 +744,8 @@ impl Recorder {
         if k.valid == 0 {
             return Ok(());
         }
-        self.ee.push(rec, t, &k.ee.position_m)?;
-        self.manipulability.push(rec, t, &[k.manipulability])?;
+        self.kinematics
+            .push(rec, t, &[&k.ee.position_m, &[k.manipulability]])?;
         let host = self.spec.host_dof();
         if host > 0 && usize::from(k.n_joints) >= host {
             self.host_q.clear();
@@ -750,21 +755,24 @@ impl Recorder {
     }
 
     fn dynamics(&mut self, t: RowTime, d: &DynamicsOutput) -> Result<(), LogError> {
-        let rec = &self.rec;
-        self.min_margin.push(rec, t, &[d.min_margin])?;
         let host = self.spec.host_dof();
         let units = usize::from(d.n_units).min(self.modules.len());
-        for (i, m) in self.modules.iter_mut().enumerate().take(units) {
+        let mut fields: Vec<&[f64]> = Vec::with_capacity(1 + 2 * self.modules.len());
+        let margin = [d.min_margin];
+        fields.push(&margin);
+        for (i, m) in self.modules.iter_mut().enumerate() {
             let j = host + 2 * i;
-            if j + 1 < d.joint_torque_nm.len() {
-                m.torque_joint
-                    .push(rec, t, &[d.joint_torque_nm[j], d.joint_torque_nm[j + 1]])?;
+            if i < units && j + 1 < d.joint_torque_nm.len() {
+                let n = m.motor_names.len().min(MAX_MOTORS);
+                fields.push(&d.joint_torque_nm[j..j + 2]);
+                fields.push(&d.motor_torque_nm[i][..n]);
+                m.last_dynamics = Some(t);
+            } else {
+                fields.push(&[]);
+                fields.push(&[]);
             }
-            let n = m.motor_names.len().min(MAX_MOTORS);
-            m.torque_motor.push(rec, t, &d.motor_torque_nm[i][..n])?;
-            m.last_dynamics = Some(t);
         }
-        Ok(())
+        self.dynamics.push(&self.rec, t, &fields)
     }
 
     fn heartbeat(&mut self, t: RowTime, hb: &Heartbeat) -> Result<(), LogError> {
@@ -846,9 +854,11 @@ impl Recorder {
         self.note(t, level, text);
     }
 
-    /// Hands every buffered row to rerun and logs the logger's own counters (on the logger's
-    /// monotonic clock, `seq` = flush count).
-    pub fn flush(&mut self) -> Result<(), LogError> {
+    /// Hands the buffered full-rate rows, events and notes to rerun, and the slow series too
+    /// when [`RecorderOptions::slow_flush`] has passed since they last went (every row with
+    /// `all`); logs the logger's own counters (on the logger's monotonic clock, `seq` = flush
+    /// count).
+    pub fn flush(&mut self, all: bool) -> Result<(), LogError> {
         let now = monotonic_ns();
         self.tick += 1;
         let t = RowTime {
@@ -895,7 +905,34 @@ impl Recorder {
             );
         }
         for m in &mut self.modules {
-            // One limit row per flush at the newest dynamics sample: the limit lines span the plot.
+            for s in m.records() {
+                s.flush(&self.rec)?;
+            }
+            // State lanes have a row per change only: no chunk without one.
+            for s in m.states() {
+                s.flush(&self.rec)?;
+            }
+        }
+        self.kinematics.flush(&self.rec)?;
+        self.dynamics.flush(&self.rec)?;
+        self.events.flush(&self.rec)?;
+        self.log.flush(&self.rec)?;
+        if all || self.last_slow_flush.elapsed() >= self.slow_flush {
+            self.last_slow_flush = Instant::now();
+            self.flush_slow()?;
+        }
+        if let Some(oldest) = self.oldest_unflushed_ns.take() {
+            self.stats
+                .flush_lag
+                .record(monotonic_ns().saturating_sub(oldest));
+        }
+        Ok(())
+    }
+
+    fn flush_slow(&mut self) -> Result<(), LogError> {
+        for m in &mut self.modules {
+            // One limit row per slow flush at the newest dynamics sample: the limit lines span
+            // the plot.
             if let (Some(tl), false) = (m.last_dynamics.take(), m.peak_torque_nm.is_empty()) {
                 let peak = m.peak_torque_nm.clone();
                 m.torque_limit.push(&self.rec, tl, &peak)?;
@@ -903,15 +940,9 @@ impl Recorder {
             for s in m.scalars() {
                 s.flush(&self.rec)?;
             }
-            for s in m.states() {
-                s.flush(&self.rec)?;
-            }
         }
         for s in [
-            &mut self.ee,
-            &mut self.manipulability,
             &mut self.kin_valid,
-            &mut self.min_margin,
             &mut self.logger_samples,
             &mut self.logger_dropped,
             &mut self.logger_missed,
@@ -932,15 +963,8 @@ impl Recorder {
                 s.flush(&self.rec)?;
             }
         }
-        self.events.flush(&self.rec)?;
-        self.log.flush(&self.rec)?;
         self.geometry.flush(&self.rec)?;
         self.world.flush(&self.rec)?;
-        if let Some(oldest) = self.oldest_unflushed_ns.take() {
-            self.stats
-                .flush_lag
-                .record(monotonic_ns().saturating_sub(oldest));
-        }
         Ok(())
     }
 

@@ -33,8 +33,11 @@ pub struct LoggerOptions {
     /// 3D settings.
     pub geometry: GeometryOptions,
     /// Interval between hand-overs to rerun. By default, this is 100 ms for a live viewer and
-    /// 500 ms for a file alone (fewer, larger chunks: smaller files).
+    /// 2 s for a file alone (fewer, larger chunks: smaller files).
     pub flush: Option<Duration>,
+    /// Interval between hand-overs of the slow series (3D, health, temperatures) when the
+    /// recording goes to a file alone (with a viewer they go at every flush). 5 s by default.
+    pub slow_flush: Duration,
     /// Samples the queue between the threads holds; beyond, samples are dropped and counted.
     /// By default, this is 65 536 (about 20 MB).
     pub queue: usize,
@@ -59,6 +62,7 @@ impl LoggerOptions {
             node_name: "logger".into(),
             geometry: GeometryOptions::default(),
             flush: None,
+            slow_flush: Duration::from_secs(5),
             queue: 65_536,
             poll: Duration::from_millis(2),
             duration: None,
@@ -143,13 +147,18 @@ pub fn run(
         &opts.spec,
         RecorderOptions {
             geometry: opts.geometry,
+            slow_flush: if opts.sinks.is_live() {
+                opts.flush.unwrap_or(Duration::from_millis(100))
+            } else {
+                opts.slow_flush
+            },
         },
         counters.clone(),
     )?;
     let flush = opts.flush.unwrap_or(if opts.sinks.is_live() {
         Duration::from_millis(100)
     } else {
-        Duration::from_millis(500)
+        Duration::from_millis(2000)
     });
     let (tx, rx) = mpsc::sync_channel::<Sample>(opts.queue.max(1));
     let writer_failed = Arc::new(AtomicBool::new(false));
@@ -228,7 +237,7 @@ pub fn write_loop(
                 since_flush += 1;
                 // Bounded memory even when a flush interval holds a flood.
                 if since_flush >= 200_000 {
-                    recorder.flush()?;
+                    recorder.flush(false)?;
                     since_flush = 0;
                 }
             }
@@ -236,11 +245,11 @@ pub fn write_loop(
             Err(RecvTimeoutError::Disconnected) => break,
         }
         if Instant::now() >= next_flush {
-            recorder.flush()?;
+            recorder.flush(false)?;
             since_flush = 0;
             next_flush = Instant::now() + flush;
         }
     }
-    recorder.flush()?;
+    recorder.flush(true)?;
     Ok(recorder.stats())
 }

@@ -18,7 +18,7 @@ try:
 except ImportError:  # pragma: no cover
     sys.exit('rerun SDK missing: python3 -m pip install "rerun-sdk[datafusion]==0.36.3"')
 
-ENTITY = "/modules/1/q"
+ENTITY = "/modules/1/state"
 
 
 def fail(msg):

@@ -5,9 +5,10 @@ it against what pbt-logger-replay published.
     check_rrd.py RUN.rrd PUBLISHED.json SUMMARY.json
 
 PUBLISHED.json is written by `pbt-logger-replay --published`, SUMMARY.json is the logger's
-`--json` summary line. Checks: entity paths; per module, the rows of the state series are exactly
-the published (sequence, stamp, φ, θ) minus the samples the logger reports as missed; command,
-kinematics and dynamics row counts; the mode lane; the 3D frames decimated by the samples' own
+`--json` summary line. Checks: entity paths; per module, the rows of the state record are exactly
+the published (sequence, stamp, φ, θ) minus the samples the logger reports as missed, with every
+field at its width; command, kinematics and dynamics records (fields, widths, no `seq`, row
+counts); that every plot of the blueprint maps a component the recording has; the mode lane; the 3D frames decimated by the samples' own
 time; static capsules with the units' radii; the rods cleared at the switch to B; events.
 Needs `pip install "rerun-sdk[datafusion]==0.36.3"`.
 """
@@ -54,13 +55,11 @@ def main(rrd, published, summary):
                 f"/health/jitter_us/{pub['node_name']}", f"/health/missed_cycles/{pub['node_name']}",
                 "/health/jitter_us/logger", "/health/state/logger", "/logger/dropped", "/logger/lag_ms"}
     if full:
-        required |= {"/events", "/arm/ee_position", "/arm/manipulability", "/arm/min_torque_margin"}
+        required |= {"/events", "/arm/kinematics", "/arm/dynamics"}
     for k in range(1, n + 1):
-        leaves = ["q", "q_rate", "motor_current", "motor_temperature", "mode", "clutch",
-                  "fault_flags"]
+        leaves = ["state", "motor_temperature", "mode", "clutch", "fault_flags"]
         if full:
-            leaves += ["cmd/q", "cmd/q_rate", "cmd/torque_ff", "cmd/control", "torque/joint",
-                       "torque/motor", "torque/motor_limit"]
+            leaves += ["cmd", "cmd/control", "motor_torque_limit"]
         for leaf in leaves:
             required.add(f"/modules/{k}/{leaf}")
         for leaf in ["motor", "rod1", "rod4", "half_link1", "half_link2"]:
@@ -72,13 +71,35 @@ def main(rrd, published, summary):
     def rows(path, index="stamp"):
         return store.reader(index=index, contents=path).to_pandas()
 
+    def record(path, archetype, widths, seq):
+        """The rows of a full-rate record: every field in every row, at its width; the `seq`
+        timeline only where the record keeps it."""
+        df = rows(path)
+        for field, width in widths.items():
+            col = f"{path}:{archetype}:{field}"
+            if col not in df.columns:
+                fail(f"{path}: no component {archetype}:{field} (columns {list(df.columns)})")
+            if width is None:  # the unit's motor count: the same in every row
+                width = len(df[col].iloc[0]) if len(df) and df[col].iloc[0] is not None else 1
+            bad = [v for v in df[col] if v is None or len(v) != width or width < 1]
+            if bad:
+                fail(f"{path}: {len(bad)} of {len(df)} rows without {width} values of {field}")
+        if seq != bool(df["seq"].notna().all()) or (not seq and df["seq"].notna().any()):
+            fail(f"{path}: seq timeline {'missing' if seq else 'present'}")
+        return df
+
     # Module states: every published sample is a row with its own sequence and stamp, or counted.
     missed_states = summ["missed"][0]
     total_rows = 0
     total_pub = 0
     for k in range(1, n + 1):
         sent = pub["states"][str(k)]
-        df = rows(f"/modules/{k}/q")
+        df = rows(f"/modules/{k}/state")
+        width = len(df[f"/modules/{k}/state:pbt.ModuleState:motor_current"].iloc[0])
+        if width < 1:
+            fail(f"module {k}: no motor currents")
+        record(f"/modules/{k}/state", "pbt.ModuleState",
+               {"q": 2, "q_rate": 2, "motor_current": width}, seq=True)
         got = list(zip(df["seq"].tolist(), ns(df["stamp"])))
         want = [(s[0], s[1]) for s in sent]
         if missed_states == 0 and got != want:
@@ -88,21 +109,19 @@ def main(rrd, published, summary):
         if not set(got) <= set(want):
             fail(f"module {k}: rows with a (seq, stamp) that was never published")
         values = {(s[0], s[1]): (s[2], s[3]) for s in sent}
-        col = f"/modules/{k}/q:Scalars:scalars"
+        col = f"/modules/{k}/state:pbt.ModuleState:q"
         for (key, v) in zip(got, df[col].tolist()):
             if (float(v[0]), float(v[1])) != values[key]:
                 fail(f"module {k} seq {key[0]}: φ, θ = {list(v)}, published {values[key]}")
-        for leaf in ["q_rate", "motor_current"]:
-            m = len(rows(f"/modules/{k}/{leaf}"))
-            if m != len(got):
-                fail(f"/modules/{k}/{leaf}: {m} rows, /modules/{k}/q has {len(got)}")
         total_rows += len(got)
         total_pub += len(want)
         modes = [x[0] for x in rows(f"/modules/{k}/mode")[f"/modules/{k}/mode:StateChange:state"]]
         if modes != pub["mode_changes"][str(k)]:
             fail(f"module {k}: mode lane {modes}, published {pub['mode_changes'][str(k)]}")
         if full:
-            cmds, sent_cmds = len(rows(f"/modules/{k}/cmd/q")), pub["commands"][str(k)]
+            cmd = record(f"/modules/{k}/cmd", "pbt.ModuleCommand",
+                         {"q": 2, "q_rate": 2, "torque_ff": 2}, seq=False)
+            cmds, sent_cmds = len(cmd), pub["commands"][str(k)]
             if cmds + summ["missed"][1] < sent_cmds or cmds > sent_cmds:
                 fail(f"module {k}: {cmds} command rows, {sent_cmds} published")
     if total_rows + missed_states != total_pub:
@@ -112,10 +131,40 @@ def main(rrd, published, summary):
     if summ["dropped"] != 0:
         print(f"check_rrd: note: the logger dropped {summ['dropped']} samples (queue full)")
 
-    for path, key, kind in [("/arm/manipulability", "kinematics", 2), ("/modules/1/torque/joint", "dynamics", 3)] * full:
-        m = len(rows(path))
-        if m + summ["missed"][kind] != pub[key]:
-            fail(f"{path}: {m} rows + {summ['missed'][kind]} missed, {pub[key]} published")
+    if full:
+        kin = record("/arm/kinematics", "pbt.ArmKinematics",
+                     {"ee_position": 3, "manipulability": 1}, seq=False)
+        widths = {"min_torque_margin": 1}
+        for k in range(1, n + 1):
+            widths[f"joint_torque_{k}"] = 2
+            widths[f"motor_torque_{k}"] = None
+        dyn = record("/arm/dynamics", "pbt.DynamicsOutput", widths, seq=False)
+        for m, path, key, kind in [(len(kin), "/arm/kinematics", "kinematics", 2),
+                                   (len(dyn), "/arm/dynamics", "dynamics", 3)]:
+            if m + summ["missed"][kind] != pub[key]:
+                fail(f"{path}: {m} rows + {summ['missed'][kind]} missed, {pub[key]} published")
+
+    # The viewer layout plots the records through component mappings: each must name a
+    # component that the entity it overrides has.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = rx.RrdReader(rrd)
+        blueprint = reader.stream(store=reader.blueprints()[0]).collect()
+    bp = blueprint.reader(index="blueprint", contents="/view/**").to_pandas()
+    components = {(c.entity_path, c.component) for c in schema.component_columns()}
+    mapped = 0
+    for col in [c for c in bp.columns if c.endswith(":VisualizerInstruction:component_map")]:
+        entity = "/" + col.split("/overrides/", 1)[1].split("/visualizers/", 1)[0]
+        for maps in bp[col].dropna():
+            for mp in maps:
+                if entity not in entities and not full:
+                    continue  # commands and dynamics were not published
+                if (entity, mp["source_component"]) not in components:
+                    fail(f"the blueprint plots {mp['source_component']} of {entity}, which the "
+                         f"recording does not have")
+                mapped += 1
+    if mapped < (8 * n + 3 if full else 3 * n):
+        fail(f"the blueprint maps {mapped} record fields onto plots")
 
     # 3D: decimated by the samples' own stamps (module 1's stream triggers), one transform row per
     # 3D frame for a frame that moves every step (motor_top turns with φ1), its seq = module 1's
@@ -178,7 +227,7 @@ def main(rrd, published, summary):
         if not any(needle in t for t in texts):
             fail(f"no event line contains {needle!r}: {texts}")
 
-    stamps = ns(rows("/modules/1/q")["stamp"])
+    stamps = ns(rows("/modules/1/state")["stamp"])
     print(f"check_rrd: OK: {len(entities)} entities, {total_rows} state rows for {total_pub} "
           f"published ({missed_states} missed), {len(got)} 3D frames, {len(texts)} event lines, "
           f"stamps {stamps[0]}…{stamps[-1]} ns")
