@@ -10,7 +10,12 @@ pub type Each<'a> = dyn FnMut(&[u8], SeqStatus) -> Result<(), String> + 'a;
 /// A subscriber handing out each sample's bytes with its sequence status.
 pub trait BytesIn {
     /// Calls `each` for every sample that arrived, in order; stops at its first error.
-    fn drain(&mut self, each: &mut Each<'_>) -> Result<(), String>;
+    fn drain(&mut self, each: &mut Each<'_>) -> Result<(), String> {
+        self.drain_up_to(usize::MAX, each).map(|_| ())
+    }
+
+    /// [`BytesIn::drain`] for at most `max` samples; returns how many it took.
+    fn drain_up_to(&mut self, max: usize, each: &mut Each<'_>) -> Result<usize, String>;
 }
 
 /// A publisher sending recorded bytes with their header as it is.
@@ -26,13 +31,18 @@ pub trait BytesOut {
 struct In<T: Message>(Subscriber<T>);
 
 impl<T: Message> BytesIn for In<T> {
-    fn drain(&mut self, each: &mut Each<'_>) -> Result<(), String> {
-        while let Some(r) = self.0.next().map_err(|e| e.to_string())? {
+    fn drain_up_to(&mut self, max: usize, each: &mut Each<'_>) -> Result<usize, String> {
+        let mut n = 0;
+        while n < max {
+            let Some(r) = self.0.next().map_err(|e| e.to_string())? else {
+                break;
+            };
             let bytes = plain_bytes(r.value())
                 .ok_or_else(|| format!("{} has no plain byte layout", T::TYPE_NAME))?;
             each(bytes, r.status())?;
+            n += 1;
         }
-        Ok(())
+        Ok(n)
     }
 }
 
@@ -67,7 +77,7 @@ impl TypeVisitor for OpenIn<'_> {
         let port = if self.2 {
             self.0.tunnel_subscriber(&topic)
         } else {
-            self.0.subscriber(&topic)
+            self.0.stream_subscriber(&topic, false)
         };
         Ok(Box::new(In(port.map_err(|e| e.to_string())?)))
     }
@@ -93,7 +103,9 @@ fn unknown(type_name: &str) -> String {
     format!("{type_name} is unknown to this build")
 }
 
-/// A subscriber of `service` carrying the message type named `type_name`.
+/// A subscriber of `service` carrying the message type named `type_name`; its readers want
+/// every sample (a recorder, a relay), so it has the topic's deepest buffer
+/// ([`Node::stream_subscriber`]).
 pub fn subscribe(node: &Node, service: &str, type_name: &str) -> Result<Box<dyn BytesIn>, String> {
     visit_type(type_name, OpenIn(node, service, false)).unwrap_or_else(|| Err(unknown(type_name)))
 }

@@ -337,7 +337,7 @@ impl Visitor for EchoRun<'_> {
             topic: self.service.to_string(),
             arm: self.node.namespace().arm().to_string(),
         })?;
-        let sub = self.node.waking_subscriber(&topic)?;
+        let sub = self.node.stream_subscriber(&topic, true)?;
         let mut printed = 0u64;
         let mut last = Instant::now();
         loop {
@@ -514,7 +514,7 @@ impl Visitor for HzRun<'_> {
             topic: self.service.to_string(),
             arm: self.node.namespace().arm().to_string(),
         })?;
-        let sub = self.node.waking_subscriber(&topic)?;
+        let sub = self.node.stream_subscriber(&topic, true)?;
         // Per publisher: previous stamp; periods are taken within one publisher.
         let mut prev: BTreeMap<String, u64> = BTreeMap::new();
         let mut periods: Vec<f64> = Vec::new();

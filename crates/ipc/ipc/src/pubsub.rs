@@ -372,16 +372,18 @@ const POLL: Duration = Duration::from_micros(100);
 
 impl<T: Message> Subscriber<T> {
     pub(crate) fn open(node: &Node, topic: &Topic<T>, wake: bool) -> Result<Self, OpenError> {
-        Self::open_with(node, topic, wake, false)
+        Self::open_with(node, topic, wake, false, false)
     }
 
     /// `tunnel`: a service a tunnel may have mirrored ([`Node::tunnel_subscriber`]); the
-    /// buffer is then the service's own.
+    /// buffer is then the service's own. `stream`: the deepest buffer the topic allows
+    /// ([`pbt_msgs::Qos::subscriber_max_buffer`]), for a reader of every sample.
     fn open_with(
         node: &Node,
         topic: &Topic<T>,
         wake: bool,
         tunnel: bool,
+        stream: bool,
     ) -> Result<Self, OpenError> {
         let name = topic.name().to_string();
         let q = T::QOS;
@@ -392,7 +394,11 @@ impl<T: Message> Subscriber<T> {
         };
         let builder = factory.subscriber_builder();
         let builder = if ours {
-            builder.buffer_size(q.subscriber_buffer)
+            builder.buffer_size(if stream && !tunnel {
+                q.subscriber_max_buffer
+            } else {
+                q.subscriber_buffer
+            })
         } else {
             builder
         };
@@ -607,6 +613,18 @@ impl Node {
         Subscriber::open(self, topic, true)
     }
 
+    /// A subscriber for a reader of every sample (a logger, a recorder, a relay, `pbt echo`):
+    /// [`Node::subscriber`] with the deepest buffer the topic allows
+    /// ([`pbt_msgs::Qos::subscriber_max_buffer`]: module states hold 256 samples, a stall of a
+    /// quarter of a second at 1 kHz). `wake` as for [`Node::waking_subscriber`].
+    pub fn stream_subscriber<T: Message>(
+        &self,
+        topic: &Topic<T>,
+        wake: bool,
+    ) -> Result<Subscriber<T>, OpenError> {
+        Subscriber::open_with(self, topic, wake, false, true)
+    }
+
     /// A subscriber on a service that a tunnel from another machine may have created (a
     /// bridge's relay): opened with the settings the service has, created with `T`'s QoS when
     /// it does not exist yet; it never sleeps.
@@ -614,7 +632,7 @@ impl Node {
         &self,
         topic: &Topic<T>,
     ) -> Result<Subscriber<T>, OpenError> {
-        Subscriber::open_with(self, topic, false, true)
+        Subscriber::open_with(self, topic, false, true, true)
     }
 
     /// A publisher on a service that a tunnel may have created (see

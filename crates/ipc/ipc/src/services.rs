@@ -68,7 +68,9 @@ pub(crate) fn pubsub_any<T: Message>(
         .open()
     {
         Ok(f) => Ok((f, false)),
-        Err(PublishSubscribeOpenError::DoesNotExist) => Ok((pubsub::<T>(node, name)?, true)),
+        Err(PublishSubscribeOpenError::DoesNotExist) => {
+            Ok((pubsub_with::<T>(node, name, tunnel_qos(T::QOS))?, true))
+        }
         Err(PublishSubscribeOpenError::IncompatibleTypes) => Err(type_mismatch::<T>(
             node,
             name,
@@ -82,11 +84,27 @@ pub(crate) fn pubsub_any<T: Message>(
     }
 }
 
+/// The settings of a tunnel's service that we create: `q` without the deep buffer for readers
+/// of every sample. The tunnel's own stages (its carrier's inbox, the mirrors) hold 64 samples
+/// whatever the service allows, and every port the tunnel opens on a deeper service costs it:
+/// a debug bridge's discovery with two module-state services of 256 took 455–869 ms, close to
+/// the launcher's 1 s for a hang (which it then was, in some runs); with 32, 427–478 ms.
+pub(crate) const fn tunnel_qos(q: Qos) -> Qos {
+    Qos {
+        subscriber_max_buffer: q.subscriber_buffer,
+        ..q
+    }
+}
+
 /// Opens or creates the publish-subscribe service `name` for `T` with `T::QOS`.
 pub(crate) fn pubsub<T: Message>(node: &Node, name: &str) -> Result<PubSubFactory<T>, OpenError> {
+    pubsub_with::<T>(node, name, T::QOS)
+}
+
+/// [`pubsub`] with the settings `q`.
+fn pubsub_with<T: Message>(node: &Node, name: &str, q: Qos) -> Result<PubSubFactory<T>, OpenError> {
     crate::sweep::settle_unsized_segments(&node.config);
     let sname = service_name(name)?;
-    let q: Qos = T::QOS;
     let attempt = || {
         retry(
             || {
@@ -95,7 +113,7 @@ pub(crate) fn pubsub<T: Message>(node: &Node, name: &str) -> Result<PubSubFactor
                     .publish_subscribe::<T>()
                     .enable_safe_overflow(q.delivery == Delivery::LatestValue)
                     .history_size(q.history)
-                    .subscriber_max_buffer_size(q.subscriber_buffer)
+                    .subscriber_max_buffer_size(q.subscriber_max_buffer)
                     .subscriber_max_borrowed_samples(q.subscriber_borrowed)
                     .max_publishers(q.max_publishers)
                     .max_subscribers(q.max_subscribers)

@@ -94,7 +94,7 @@ message! {
     ///
     /// Motor order in a large unit: base, linear 1, linear 2, bending 1, bending 2 (5 motors);
     /// medium: base, linear, bending; the wrist: its Dynamixels. Capacity is [`MAX_MOTORS`].
-    pub struct ModuleState = "pbt::ModuleState.v1", qos = qos::LATEST_VALUE;
+    pub struct ModuleState = "pbt::ModuleState.v1", qos = qos::STATE_STREAM;
     {
         /// Sequence and measurement time.
         pub header: Header,

@@ -25,6 +25,11 @@ pub struct Qos {
     pub history: usize,
     /// Samples a subscriber can hold per publisher before it reads them.
     pub subscriber_buffer: usize,
+    /// The most a reader of every sample (the logger, the recorder, a bridge's relay, `pbt
+    /// echo`) may ask for instead: the service's maximum. Every publisher's shared memory holds
+    /// `max_subscribers × (this + subscriber_borrowed)` samples, so it stays small but where it
+    /// buys a stall's worth of samples on a stream that must reach such readers whole.
+    pub subscriber_max_buffer: usize,
     /// Samples a subscriber may hold at once (borrowed, not yet dropped).
     pub subscriber_borrowed: usize,
     /// Samples a publisher may loan at once.
@@ -49,6 +54,7 @@ pub const LATEST_VALUE: Qos = Qos {
     delivery: Delivery::LatestValue,
     history: 1,
     subscriber_buffer: 32,
+    subscriber_max_buffer: 32,
     subscriber_borrowed: 2,
     publisher_loans: 2,
     max_publishers: 4,
@@ -62,6 +68,7 @@ pub const LOSSLESS: Qos = Qos {
     delivery: Delivery::Lossless,
     history: 0,
     subscriber_buffer: 32,
+    subscriber_max_buffer: 32,
     subscriber_borrowed: 4,
     publisher_loans: 2,
     max_publishers: 4,
@@ -73,7 +80,17 @@ pub const LOSSLESS: Qos = Qos {
 /// Trajectory segments: lossless with room for a whole planned trajectory.
 pub const TRAJECTORY: Qos = Qos {
     subscriber_buffer: 64,
+    subscriber_max_buffer: 64,
     ..LOSSLESS
+};
+
+/// Module states: latest value for the control loops (32 samples, as [`LATEST_VALUE`]), and
+/// 256 (a quarter of a second at 1 kHz) for the readers of every sample: a logger, a recorder or
+/// a bridge's relay starved by a loaded machine catches up instead of losing states. 1.25 MB
+/// of shared memory per publisher (16 × 258 × 304 B).
+pub const STATE_STREAM: Qos = Qos {
+    subscriber_max_buffer: 256,
+    ..LATEST_VALUE
 };
 
 /// Heartbeats: one publisher per node of the arm, newest sample per node.
@@ -88,6 +105,7 @@ pub const EVENTS: Qos = Qos {
     delivery: Delivery::Lossless,
     history: 4,
     subscriber_buffer: 64,
+    subscriber_max_buffer: 64,
     subscriber_borrowed: 4,
     publisher_loans: 2,
     max_publishers: 32,

@@ -203,11 +203,23 @@ struct Relay {
     renumber: bool,
 }
 
+/// A cycle's slow step that takes this long is reported on stderr.
+const SLOW_STEP: Duration = Duration::from_millis(400);
+
+/// Samples a relay moves per cycle at most. A relay catching up after a stall (module states
+/// keep 256 for it) sends its backlog at this pace, 8 per millisecond: the far host's tunnel
+/// takes arrivals into an inbox of 64 frames per topic (fixed in the Zenoh carrier) that its
+/// bridge empties once a cycle, and a burst overflows it (a backlog sent at once: 201 of ~4 000
+/// states lost across three 150 ms stops; 16 per cycle: a gap in one run of eight; up to 64
+/// after a slow cycle: gaps in six of eight).
+const RELAY_SLICE: usize = 8;
+
 impl Relay {
-    fn drain(&mut self) -> Result<(), String> {
+    /// Moves at most `max` samples; returns how many.
+    fn drain(&mut self, max: usize) -> Result<usize, String> {
         let (to, moved, missed) = (&self.to, &mut self.moved, &mut self.missed);
         let renumber = self.renumber;
-        self.from.drain(&mut |bytes, status| {
+        self.from.drain_up_to(max, &mut |bytes, status| {
             if let SeqStatus::Gap { missed: n } = status {
                 *missed += n;
             }
@@ -300,7 +312,10 @@ pub fn run(
         // At most one slow step per cycle (a listing, a discovery, or opening one relay: each
         // tens to hundreds of milliseconds in a debug build), so that the relays are drained
         // between them and the heartbeat keeps coming.
+        let step_started = Instant::now();
+        let mut step = "";
         if let Some((service, type_name)) = to_open.pop_front() {
+            step = "opening a relay";
             if let Some((dir, topic, from, to)) = route(ns, opts.side, &routes, &service) {
                 let key = (dir, topic.clone());
                 if !relays.contains_key(&key) && !refused.contains_key(&key) {
@@ -351,6 +366,7 @@ pub fn run(
         } else if export_pending {
             // The relays' new services (and the mirrors the other side's offers ask for).
             export_pending = false;
+            step = "a tunnel discovery";
             if let Err(e) = link.discover() {
                 log(&format!("tunnel discovery: {e}"));
             }
@@ -359,6 +375,7 @@ pub fn run(
             // and the mirrors this discovery created cost one look that finds nothing new.
         } else if changed || due || last_scan.is_none() {
             last_scan = Some(Instant::now());
+            step = "a listing of the services";
             seen_mtime = now_mtime;
             backoff = if std::mem::take(&mut found_new) {
                 Duration::from_millis(250)
@@ -375,10 +392,17 @@ pub fn run(
             // A discovery after every look: mirrors of what the other side offers appear.
             export_pending = true;
         }
+        let took = step_started.elapsed();
+        if took >= SLOW_STEP {
+            log(&format!(
+                "slow: {step} took {} ms (the launcher takes 1 s without a heartbeat for a hang)",
+                took.as_millis()
+            ));
+        }
         // The relays first, then the tunnel: what a relay just wrote goes out in this pass,
         // what the tunnel brought in is relayed in the next.
         for ((dir, topic), r) in relays.iter_mut() {
-            if let Err(e) = r.drain() {
+            if let Err(e) = r.drain(RELAY_SLICE) {
                 failure = Some(format!("{} {topic}: {e}", dir.label()));
                 return Ok(Flow::Stop);
             }

@@ -37,6 +37,13 @@ struct Args {
     /// How often the relays and the tunnel are serviced [µs].
     #[arg(long, default_value_t = 1000)]
     poll_us: u64,
+    /// Run the bridge (its loop and Zenoh's threads) under SCHED_FIFO at this priority: on a
+    /// remote machine of its own, where a stall of the bridge longer than 64 ms overflows the
+    /// tunnel's inbox (a fixed 64 frames per topic). Not beside an arm on the same machine:
+    /// there its control processes come first (tried here: a FIFO far bridge on the arm's two
+    /// cores starved the arm's own bridge into hanging). 0: ordinary scheduling.
+    #[arg(long, value_name = "PRIORITY", default_value_t = 0)]
+    rt_priority: i32,
     /// Print a line per topic when its relay opens.
     #[arg(long, short)]
     verbose: bool,
@@ -59,6 +66,16 @@ fn run(args: Args) -> anyhow::Result<()> {
     pbt_ipc::init_logging();
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let ns = args.namespace.resolve_with_config(args.config.as_deref())?;
+    // Before Zenoh's session starts its threads: they inherit the policy.
+    let priority = args.rt_priority;
+    if priority > 0 {
+        match pbt_ipc::realtime::try_fifo(priority) {
+            Ok(()) => pbt_ipc::say!("pbt-bridge: under SCHED_FIFO priority {priority}"),
+            Err(e) => pbt_ipc::say!(
+                "pbt-bridge: SCHED_FIFO {priority} refused ({e}); relaying at normal priority"
+            ),
+        }
+    }
     let zenoh =
         pbt_bridge::zenoh_config(args.zenoh_config.as_deref(), &args.listen, &args.connect)?;
     let upfront = match &args.config {

@@ -202,18 +202,18 @@ impl Receiver {
         let mut states = Vec::with_capacity(modules);
         let mut commands = Vec::with_capacity(modules);
         for k in 1..=modules {
-            states.push(node.subscriber(&ns.module_state(k)?)?);
-            commands.push(node.subscriber(&ns.module_command(k)?)?);
+            states.push(node.stream_subscriber(&ns.module_state(k)?, false)?);
+            commands.push(node.stream_subscriber(&ns.module_command(k)?, false)?);
         }
         Ok(Self {
             states,
             commands,
-            kinematics: node.subscriber(&ns.kinematics())?,
-            dynamics: node.subscriber(&ns.dynamics())?,
-            heartbeat: node.subscriber(&ns.heartbeat())?,
-            events: node.subscriber(&ns.events())?,
-            trajectory: node.subscriber(&ns.trajectory())?,
-            world: node.subscriber(&ns.world_state())?,
+            kinematics: node.stream_subscriber(&ns.kinematics(), false)?,
+            dynamics: node.stream_subscriber(&ns.dynamics(), false)?,
+            heartbeat: node.stream_subscriber(&ns.heartbeat(), false)?,
+            events: node.stream_subscriber(&ns.events(), false)?,
+            trajectory: node.stream_subscriber(&ns.trajectory(), false)?,
+            world: node.stream_subscriber(&ns.world_state(), false)?,
             counters,
             disconnected: false,
         })

@@ -42,8 +42,8 @@ pub struct LoggerOptions {
     /// By default, this is 65 536 (about 20 MB).
     pub queue: usize,
     /// Period of the receiving loop. By default, this is 2 ms: each poll drains every buffer, and
-    /// iceoryx2 keeps 32 samples per state subscriber (`pbt_msgs::qos::LATEST_VALUE`), so a 1 kHz
-    /// topic survives a 30 ms stall of this loop without a gap.
+    /// the module states keep 256 samples for this reader (`pbt_msgs::qos::STATE_STREAM`, a
+    /// 250 ms stall at 1 kHz), the other state topics 32 (30 ms).
     pub poll: Duration,
     /// Stop after this long. By default, this is `None` (until SIGINT/SIGTERM).
     pub duration: Option<Duration>,
