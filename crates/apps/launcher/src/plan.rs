@@ -6,6 +6,10 @@ use pbt_msgs::Namespace;
 use pbt_plugin_sdk::naming;
 use std::path::{Path, PathBuf};
 
+/// Heartbeat silence after which the bridge counts as hung `[s]` (the launch's own timeout,
+/// 1 s by default, if longer).
+pub const BRIDGE_HEARTBEAT_TIMEOUT_S: f64 = 5.0;
+
 /// The library file of a plugin name (`sim` → `libpbt_plugin_sim.so` in `bin_dir`) or the
 /// path given ([`pbt_plugin_sdk::naming`]).
 pub fn plugin_path(bin_dir: &Path, plugin: &str) -> PathBuf {
@@ -156,6 +160,7 @@ pub(crate) fn process_specs(
                     args,
                     heartbeats: true,
                     cpus: Vec::new(),
+                    heartbeat_timeout_s: None,
                 });
             }
             ProcessKind::World => {
@@ -184,6 +189,7 @@ pub(crate) fn process_specs(
                     args,
                     heartbeats: true,
                     cpus: Vec::new(),
+                    heartbeat_timeout_s: None,
                 });
             }
             ProcessKind::Drivers => {
@@ -218,6 +224,7 @@ pub(crate) fn process_specs(
                         args,
                         heartbeats: true,
                         cpus: Vec::new(),
+                        heartbeat_timeout_s: None,
                     });
                 }
             }
@@ -231,6 +238,7 @@ pub(crate) fn process_specs(
                     args: base.clone(),
                     heartbeats: true,
                     cpus: Vec::new(),
+                    heartbeat_timeout_s: None,
                 });
             }
             ProcessKind::Kinematics => out.push(ProcessSpec {
@@ -239,6 +247,7 @@ pub(crate) fn process_specs(
                 args: base.clone(),
                 heartbeats: true,
                 cpus: Vec::new(),
+                heartbeat_timeout_s: None,
             }),
             ProcessKind::Dynamics => out.push(ProcessSpec {
                 name: "dynamics".into(),
@@ -246,6 +255,7 @@ pub(crate) fn process_specs(
                 args: base.clone(),
                 heartbeats: true,
                 cpus: Vec::new(),
+                heartbeat_timeout_s: None,
             }),
             ProcessKind::Planner => {
                 let mut args = base.clone();
@@ -266,6 +276,7 @@ pub(crate) fn process_specs(
                     args,
                     heartbeats: true,
                     cpus: Vec::new(),
+                    heartbeat_timeout_s: None,
                 })
             }
         }
@@ -291,6 +302,9 @@ pub(crate) fn process_specs(
             args,
             heartbeats: true,
             cpus: Vec::new(),
+            // Not in a control loop, and one step of its loop (a tunnel discovery, a listing of
+            // the services) takes 0.4–0.9 s in a debug build: 1 s took it for hung under load.
+            heartbeat_timeout_s: Some(BRIDGE_HEARTBEAT_TIMEOUT_S),
         });
     }
     if let Some(path) = &cfg.record_ipc {
@@ -309,6 +323,7 @@ pub(crate) fn process_specs(
                 args,
                 heartbeats: true,
                 cpus: Vec::new(),
+                heartbeat_timeout_s: None,
             },
         );
     }
@@ -410,6 +425,7 @@ mod tests {
             args: vec!["--config".into(), "a.toml".into()],
             heartbeats: true,
             cpus: Vec::new(),
+            heartbeat_timeout_s: None,
         }
     }
 
@@ -479,6 +495,7 @@ mod tests {
             args: vec!["--save".into(), "/tmp/x/run.rrd".into()],
             heartbeats: true,
             cpus: Vec::new(),
+            heartbeat_timeout_s: None,
         };
         rename_recording(&mut spec, 1);
         assert_eq!(spec.args[1], "/tmp/x/run.restart1.rrd");
@@ -490,6 +507,7 @@ mod tests {
             args: vec!["--output".into(), "ipc.mcap".into()],
             heartbeats: true,
             cpus: Vec::new(),
+            heartbeat_timeout_s: None,
         };
         rename_recording(&mut spec, 1);
         assert_eq!(spec.args[1], "ipc.restart1.mcap");

@@ -22,6 +22,9 @@ pub struct ProcessSpec {
     pub heartbeats: bool,
     /// CPUs it is pinned to (`[launch] cpus`); empty: wherever the kernel places it.
     pub cpus: Vec<usize>,
+    /// Heartbeat silence after which it counts as hung `[s]`, when not the launch's
+    /// `heartbeat_timeout_s` (at least that).
+    pub heartbeat_timeout_s: Option<f64>,
 }
 
 /// `close_range` flag: mark the descriptors close-on-exec instead of closing them (Linux 5.11).
@@ -133,6 +136,7 @@ mod fd_tests {
             args: vec!["-c".into(), format!("ls /proc/self/fd > {}", out.display())],
             heartbeats: false,
             cpus: Vec::new(),
+            heartbeat_timeout_s: None,
         };
         let mut child = spawn(&spec).unwrap();
         assert!(child.wait().unwrap().success());

@@ -216,7 +216,12 @@ impl crate::Launch {
             return;
         }
         let pid = self.procs[i].pid;
-        let hb_timeout = self.cfg.heartbeat_timeout_s;
+        let hb_timeout = self.procs[i]
+            .spec
+            .heartbeat_timeout_s
+            .map_or(self.cfg.heartbeat_timeout_s, |t| {
+                t.max(self.cfg.heartbeat_timeout_s)
+            });
         let Some(l) = self.monitor.nodes().values().find(|l| l.last.pid == pid) else {
             return;
         };

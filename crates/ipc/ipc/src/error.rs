@@ -152,6 +152,23 @@ pub enum OpenError {
         #[source]
         cause: Iox2Error,
     },
+    /// A wake-up listener's Unix socket would need a path longer than Unix sockets allow: it
+    /// lives in the arm's root folder and its name holds the arm's name and a 30-digit id.
+    #[error(
+        "cannot create a listener on {service}: its socket in {root} needs a path of about \
+         {len} bytes, more than the {max} a Unix socket takes; use a shorter arm name \
+         (namespace) or a shorter PBT_IPC_ROOT"
+    )]
+    SocketPath {
+        /// The service name.
+        service: String,
+        /// The arm's root folder.
+        root: std::path::PathBuf,
+        /// The estimated path length `[bytes]`.
+        len: usize,
+        /// The most a Unix socket path takes `[bytes]`.
+        max: usize,
+    },
     /// Another iceoryx2 failure while creating a port.
     #[error("cannot create a {port} on {service}")]
     Port {

@@ -411,7 +411,7 @@ impl<T: Message> Subscriber<T> {
                 events
                     .listener_builder()
                     .create()
-                    .map_err(|e| port_error(&name, "listener", q.max_subscribers, e))?,
+                    .map_err(|e| listener_error(node, &name, q.max_subscribers, e))?,
             )
         } else {
             None
@@ -590,6 +590,35 @@ pub(crate) fn port_error(
             cause: Box::new(e),
         }
     }
+}
+
+/// The longest path a Unix socket takes (`sun_path` is 108 bytes with its NUL).
+const SOCKET_PATH_MAX: usize = 107;
+
+/// [`port_error`] for a wake-up listener: a socket path too long for Unix sockets is named as
+/// such (iceoryx2 reports it as a failed resource creation). iceoryx2 names the socket
+/// `<root>/<prefix><listener id>.event`, the id a decimal `u128` of about 30 digits.
+pub(crate) fn listener_error(
+    node: &Node,
+    service: &str,
+    max: usize,
+    e: impl std::error::Error + Send + Sync + 'static,
+) -> OpenError {
+    if format!("{e:?}").contains("ResourceCreationFailed") {
+        let ns = node.namespace();
+        let root = crate::node::arm_root(ns);
+        let len =
+            root.as_os_str().len() + 1 + crate::node::domain_prefix(ns).len() + 30 + ".event".len();
+        if len > SOCKET_PATH_MAX {
+            return OpenError::SocketPath {
+                service: service.to_string(),
+                root,
+                len,
+                max: SOCKET_PATH_MAX,
+            };
+        }
+    }
+    port_error(service, "listener", max, e)
 }
 
 impl Node {

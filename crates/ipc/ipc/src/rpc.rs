@@ -21,7 +21,7 @@ use pbt_msgs::{monotonic_ns, Message, RpcTopic};
 
 use crate::error::{OpenError, ReceiveError, SendError};
 use crate::node::{DomainRelease, Node};
-use crate::pubsub::port_error;
+use crate::pubsub::{listener_error, port_error};
 use crate::services::{self, RpcFactory};
 
 fn wait_on(
@@ -90,7 +90,7 @@ impl<Req: Message, Resp: Message> Client<Req, Resp> {
         let listener = events
             .listener_builder()
             .create()
-            .map_err(|e| port_error(&name, "listener", q.max_clients, e))?;
+            .map_err(|e| listener_error(node, &name, q.max_clients, e))?;
         Ok(Self {
             name,
             factory,
@@ -273,7 +273,7 @@ impl<Req: Message, Resp: Message> Server<Req, Resp> {
         let listener = events
             .listener_builder()
             .create()
-            .map_err(|e| port_error(&name, "listener", q.max_servers, e))?;
+            .map_err(|e| listener_error(node, &name, q.max_servers, e))?;
         Ok(Self {
             name,
             port,

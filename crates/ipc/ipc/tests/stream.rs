@@ -52,3 +52,27 @@ fn a_stream_reader_keeps_256_module_states_an_ordinary_one_the_newest_32() {
     }
     assert_no_files(&arm);
 }
+
+/// A long arm name makes the listener's Unix socket path too long: the error says so, and what
+/// to do, instead of iceoryx2's "resource creation failed".
+#[test]
+fn a_socket_path_too_long_for_a_listener_is_named() {
+    let arm = format!("{}-{}", unique_arm("socket"), "x".repeat(30));
+    {
+        let ns = Namespace::new(&arm).unwrap();
+        let node = Node::new(&ns, "socket-test").unwrap();
+        let topic = ns.module_state(1).unwrap();
+        let err = node.waking_subscriber(&topic).unwrap_err().to_string();
+        assert!(
+            err.contains("more than the 107 a Unix socket takes")
+                && err.contains("use a shorter arm name"),
+            "{err}"
+        );
+        // Without a listener the same topic works.
+        let sub = node.subscriber(&topic).unwrap();
+        let publisher = node.publisher(&topic).unwrap();
+        publisher.publish(&ModuleState::default()).unwrap();
+        assert!(sub.next().unwrap().is_some());
+    }
+    assert_no_files(&arm);
+}
