@@ -268,6 +268,7 @@ fn a_task_among_a_scenes_obstacles_reaches_an_object_by_name() {
         .args([
             "launch",
             ARM,
+            "--no-build",
             "--task",
             bad.to_str().unwrap(),
             "--rerun",

@@ -207,7 +207,8 @@ struct Relay {
 const SLOW_STEP: Duration = Duration::from_millis(400);
 
 /// Samples a relay moves per cycle at most. A relay catching up after a stall (module states
-/// keep 256 for it) sends its backlog at this pace, 8 per millisecond: the far host's tunnel
+/// keep 256 for it) sends its backlog at this pace, 8 per millisecond at the default 1 ms
+/// cycle: the far host's tunnel
 /// takes arrivals into an inbox of 64 frames per topic (fixed in the Zenoh carrier) that its
 /// bridge empties once a cycle, and a burst overflows it (a backlog sent at once: 201 of ~4 000
 /// states lost across three 150 ms stops; 16 per cycle: a gap in one run of eight; up to 64
@@ -395,7 +396,7 @@ pub fn run(
         let took = step_started.elapsed();
         if took >= SLOW_STEP {
             log(&format!(
-                "slow: {step} took {} ms (the launcher takes 1 s without a heartbeat for a hang)",
+                "slow: {step} took {} ms, relaying nothing meanwhile",
                 took.as_millis()
             ));
         }
