@@ -28,6 +28,18 @@ fn samples(path: &Path, topic: &str) -> Vec<(u32, Vec<u8>)> {
         .collect()
 }
 
+/// Kills a process when a failing assertion unwinds past it (a far bridge left running would
+/// outlive the test).
+struct KillOnDrop(Option<u32>);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Some(pid) = self.0 {
+            pbt_test_support::kill9(pid);
+        }
+    }
+}
+
 fn output(c: Child) -> String {
     let o = c.wait_with_output().unwrap();
     format!(
@@ -88,6 +100,7 @@ fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_wri
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    let mut far_guard = KillOnDrop(Some(far_bridge.id()));
     // Its lines, read as they come (a full pipe would block it).
     let bridge_lines = {
         use std::io::BufRead as _;
@@ -226,6 +239,7 @@ fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_wri
     });
     let echoing = rx.recv_timeout(Duration::from_secs(20)).is_ok();
     // Killing the far bridge leaves the arm running: its task completes.
+    far_guard.0 = None;
     pbt_test_support::kill9(far_bridge.id());
     let _ = far_bridge.wait();
     let echoed = far_echo.wait_with_output().unwrap();
