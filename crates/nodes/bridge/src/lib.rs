@@ -207,12 +207,14 @@ struct Relay {
 const SLOW_STEP: Duration = Duration::from_millis(400);
 
 /// Samples a relay moves per cycle at most. A relay catching up after a stall (module states
-/// keep 256 for it) sends its backlog at this pace, 8 per millisecond at the default 1 ms
-/// cycle: the far host's tunnel
+/// keep 256 for it) sends its backlog at this pace (the loop's period is 1 ms; a debug bridge
+/// managed ~460 cycles a second in `tests/stall.rs`, still 3 700 samples a second, well above
+/// 1 kHz): the far host's tunnel
 /// takes arrivals into an inbox of 64 frames per topic (fixed in the Zenoh carrier) that its
-/// bridge empties once a cycle, and a burst overflows it (a backlog sent at once: 201 of ~4 000
-/// states lost across three 150 ms stops; 16 per cycle: a gap in one run of eight; up to 64
-/// after a slow cycle: gaps in six of eight).
+/// bridge empties once a cycle, and a burst overflows it (measured with the tunnel's services
+/// at 256: a backlog sent at once, 201 of ~4 000 states lost across three 150 ms stops; 16 per
+/// cycle, a gap in one run of eight; up to 64 after a slow cycle, gaps in six of eight; 8, none
+/// in eight).
 const RELAY_SLICE: usize = 8;
 
 impl Relay {

@@ -61,12 +61,8 @@ fn module_tab(k: usize, spec: &ArmSpec) -> ContainerLike {
     let pair = |a: &str, b: &str| vec![a.to_string(), b.to_string()];
     let (phi, theta) = (format!("φ{k}"), format!("θ{k}"));
     let (motors, _) = motors_of(spec, k);
-    let line = |leaf: &str, archetype, field: &str, names| Line {
-        entity: if leaf.starts_with('/') {
-            leaf.to_string()
-        } else {
-            m(leaf)
-        },
+    let line = |entity: String, archetype, field: &str, names| Line {
+        entity,
         archetype,
         field: field.to_string(),
         names,
@@ -75,9 +71,9 @@ fn module_tab(k: usize, spec: &ArmSpec) -> ContainerLike {
         record_series(
             &format!("module {k}: φ, θ measured and commanded [rad]"),
             &[
-                line("state", STATE_ARCHETYPE, "q", pair(&phi, &theta)),
+                line(m("state"), STATE_ARCHETYPE, "q", pair(&phi, &theta)),
                 line(
-                    "cmd",
+                    m("cmd"),
                     COMMAND_ARCHETYPE,
                     "q",
                     pair(&format!("{phi} set"), &format!("{theta} set")),
@@ -89,13 +85,13 @@ fn module_tab(k: usize, spec: &ArmSpec) -> ContainerLike {
             &format!("module {k}: rates measured and commanded [rad/s]"),
             &[
                 line(
-                    "state",
+                    m("state"),
                     STATE_ARCHETYPE,
                     "q_rate",
                     pair(&format!("dφ{k}/dt"), &format!("dθ{k}/dt")),
                 ),
                 line(
-                    "cmd",
+                    m("cmd"),
                     COMMAND_ARCHETYPE,
                     "q_rate",
                     pair(&format!("dφ{k}/dt set"), &format!("dθ{k}/dt set")),
@@ -107,13 +103,13 @@ fn module_tab(k: usize, spec: &ArmSpec) -> ContainerLike {
             &format!("module {k}: joint torques and feed-forward [N·m]"),
             &[
                 line(
-                    "/arm/dynamics",
+                    "/arm/dynamics".into(),
                     DYNAMICS_ARCHETYPE,
                     &format!("joint_torque_{k}"),
                     pair(&format!("τ{phi}"), &format!("τ{theta}")),
                 ),
                 line(
-                    "cmd",
+                    m("cmd"),
                     COMMAND_ARCHETYPE,
                     "torque_ff",
                     pair(&format!("τ{phi} ff"), &format!("τ{theta} ff")),
@@ -124,7 +120,7 @@ fn module_tab(k: usize, spec: &ArmSpec) -> ContainerLike {
         record_series(
             &format!("module {k}: motor torques and peak limits [N·m]"),
             &[line(
-                "/arm/dynamics",
+                "/arm/dynamics".into(),
                 DYNAMICS_ARCHETYPE,
                 &format!("motor_torque_{k}"),
                 motors.clone(),
@@ -133,7 +129,7 @@ fn module_tab(k: usize, spec: &ArmSpec) -> ContainerLike {
         ),
         record_series(
             &format!("module {k}: motor currents [A]"),
-            &[line("state", STATE_ARCHETYPE, "motor_current", motors)],
+            &[line(m("state"), STATE_ARCHETYPE, "motor_current", motors)],
             &[],
         ),
         series(
