@@ -331,3 +331,117 @@ fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_wri
     let _ = far(&["nodes", "--namespace", &ns, "--cleanup"]).output();
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The far side's reading of an arm at rest, its drivers at 1 kHz: `pbt echo` of each module's
+/// states and the far logger see every sequence number, none lost. (The test above runs the
+/// demo beside the bridges and only reports its losses: two debug bridges starved on two
+/// saturated cores lose what no buffer holds.)
+#[test]
+fn an_arm_at_rest_loses_no_state_across_the_bridge() {
+    let ns = namespace("calm");
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (arm_port, far_port) = (free_port(), free_port());
+    let text = std::fs::read_to_string(root().join("configs/two_module_arm.toml"))
+        .unwrap()
+        .replace("\"scenes/", &format!("\"{}/configs/scenes/", root().display()))
+        .replace("\"tasks/", &format!("\"{}/configs/tasks/", root().display()))
+        .replace(
+            "[launch]\n",
+            &format!(
+                "[launch]\nbridge = {{ listen = [\"tcp/127.0.0.1:{arm_port}\"], connect = [\"tcp/127.0.0.1:{far_port}\"] }}\n"
+            ),
+        );
+    let cfg = dir.join("calm.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let mut l = Launcher::start_alone(
+        cfg.to_str().unwrap(),
+        &[
+            "--namespace",
+            &ns,
+            "--rerun",
+            "off",
+            "--idle",
+            "--duration",
+            "120",
+        ],
+    );
+    l.wait_for("all 7 processes ready");
+    let far_bridge = far(&["bridge", "--namespace", &ns, "--remote"])
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--listen", &format!("tcp/127.0.0.1:{far_port}")])
+        .args(["--connect", &format!("tcp/127.0.0.1:{arm_port}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let _far_guard = KillOnDrop(Some(far_bridge.id()));
+    let sequences = |topic: &str, count: &str| -> Vec<u64> {
+        let o = far(&["echo", topic, "--namespace", &ns, "--json"])
+            .args(["--count", count, "--timeout", "30"])
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "far echo {topic}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .filter(|l| l.starts_with('{'))
+            .map(|l| {
+                let v: serde_json::Value =
+                    serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"));
+                v["header"]["sequence"].as_u64().unwrap()
+            })
+            .collect()
+    };
+    // The link is up once the first relayed state arrives.
+    assert_eq!(sequences("module/2/state", "1").len(), 1);
+    for k in [1, 2] {
+        let topic = format!("module/{k}/state");
+        let seqs = sequences(&topic, "3000");
+        assert_eq!(seqs.len(), 3000, "{topic}");
+        let gaps: Vec<(u64, u64)> = seqs
+            .windows(2)
+            .filter(|w| w[1] != w[0] + 1)
+            .map(|w| (w[0], w[1]))
+            .collect();
+        assert!(
+            gaps.is_empty(),
+            "{topic}: the far echo's sequence numbers jump at {gaps:?}"
+        );
+    }
+    let logger = Command::new(bin_dir().join("pbt-logger"))
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--namespace", &ns, "--duration", "3", "--json"])
+        .env("PBT_IPC_HOST", "far")
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&logger.stdout).to_string();
+    assert!(
+        logger.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&logger.stderr)
+    );
+    let summary: serde_json::Value = said
+        .lines()
+        .find(|l| l.starts_with('{'))
+        .map(|l| serde_json::from_str(l).unwrap())
+        .unwrap_or_else(|| panic!("no JSON summary: {said}"));
+    let (states, missed) = (
+        summary["summary"]["ingested"][0].as_u64().unwrap(),
+        summary["summary"]["missed"][0].as_u64().unwrap(),
+    );
+    eprintln!("far logger: {states} module states, {missed} missed");
+    assert!(states >= 4000, "{said}");
+    assert_eq!(missed, 0, "the far logger missed module states: {said}");
+    // The arm ran on meanwhile: it ends on SIGTERM, in order, and leaves nothing behind.
+    pbt_test_support::term(l.child.id());
+    let (_, out) = l.finish();
+    assert!(out.contains("signal received, shutting down"), "{out}");
+    assert_eq!(crate::restarts_of(&out, "bridge"), "0", "{out}");
+    assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
+}

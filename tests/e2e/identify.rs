@@ -86,7 +86,7 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
             .arg(&mcap)
             .arg("-c")
             .arg(&cfg)
-            .args(["--modes", "BB", "--stride", "2", "--json", "-o"])
+            .args(["--modes", "BB", "--json", "-o"])
             .arg(&overlay),
     )
     .unwrap();
@@ -152,11 +152,12 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
         );
     }
     // Inertia (link inertias, masses and first moments in M(q), the rotors' armature on its
-    // diagonal): the mass matrix within 3 % of the world's at every state, each entry against
-    // √(M_ii M_jj). (The issue asks for 2 %: every entry but φ₂'s inertia is within it; φ₂'s,
-    // 0.03 kg·m² of which the base rotor is 95 %, comes out 2.7 % off, its armature's σ 2.2 %:
-    // the excitation's φ₂ torques are 0.5 N·m RMS.) The world's armature: the base rotor's on φ, each bending rotor's times
-    // r_rev² on θ (`pbt_world::MotorSettings::default().rotor_inertia_kgm2` each).
+    // diagonal): the mass matrix within 2 % of the world's at every state, each entry against
+    // √(M_ii M_jj). The hardest is φ₂'s inertia, 0.03 kg·m² of which the base rotor is 95 %:
+    // the excitation's φ₂ torques are 0.5 N·m RMS, so its error is the noise's (every sample
+    // stacked, its armature's σ is 1.5 %; every second sample, 2.2 %). The world's armature:
+    // the base rotor's on φ, each bending rotor's times r_rev² on θ
+    // (`pbt_world::MotorSettings::default().rotor_inertia_kgm2` each).
     let spec = pbt_model::load(&truth).unwrap();
     let rotor = pbt_world::MotorSettings::default().rotor_inertia_kgm2;
     let world_armature: Vec<f64> = spec
@@ -184,7 +185,6 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
     };
     let (mut worst_id, mut worst_model) = (0.0f64, 0.0f64);
     let mut worst_at = String::new();
-    let mut worst_but_phi2 = 0.0f64;
     for q in &qs {
         let m_truth = mass(&d_truth, q, &world_armature);
         let m_id = mass(&d_id, q, &own(&d_id));
@@ -193,9 +193,6 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
             for c in 0..4 {
                 let scale = (m_truth[(r, r)] * m_truth[(c, c)]).sqrt();
                 let off = (m_id[(r, c)] - m_truth[(r, c)]).abs() / scale;
-                if (r, c) != (2, 2) {
-                    worst_but_phi2 = worst_but_phi2.max(off);
-                }
                 if off > worst_id {
                     worst_id = off;
                     worst_at = format!(
@@ -209,17 +206,15 @@ fn the_world_s_gravity_and_friction_come_back_from_a_recorded_excitation() {
         }
     }
     eprintln!(
-        "M(q): off by {:.2} % (model {:.1} %), the worst: {worst_at}; but φ₂'s inertia: {:.2} %",
+        "M(q): off by {:.2} % (model {:.1} %), the worst: {worst_at}",
         worst_id * 100.0,
         worst_model * 100.0,
-        worst_but_phi2 * 100.0
     );
     assert!(
-        worst_but_phi2 < 0.02,
-        "M(q) off by {:.2} %",
-        worst_but_phi2 * 100.0
+        worst_id < 0.02,
+        "M(q) off by {:.2} %: {worst_at}",
+        worst_id * 100.0
     );
-    assert!(worst_id < 0.03, "M(q) off by {:.2} %", worst_id * 100.0);
     assert!(
         worst_model > 0.1,
         "the model's M(q) was only {worst_model} off"

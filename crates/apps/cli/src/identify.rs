@@ -267,6 +267,64 @@ struct Held {
     gripper_states: usize,
 }
 
+/// One source's samples in stamp order (a module's or the host's states, the gripper's).
+struct Stream<T> {
+    t: Vec<f64>,
+    v: Vec<T>,
+}
+
+impl<T> Stream<T> {
+    fn new() -> Self {
+        Stream {
+            t: Vec::new(),
+            v: Vec::new(),
+        }
+    }
+
+    /// Sorts by stamp and keeps the first sample of each stamp (a republished one adds nothing).
+    fn sorted(mut self) -> Self {
+        let mut ix: Vec<usize> = (0..self.t.len()).collect();
+        ix.sort_by(|&a, &b| self.t[a].total_cmp(&self.t[b]));
+        ix.dedup_by(|b, a| self.t[*a] == self.t[*b]);
+        let mut slots: Vec<Option<T>> = self.v.drain(..).map(Some).collect();
+        let t = ix.iter().map(|&i| self.t[i]).collect();
+        let v = ix.iter().map(|&i| slots[i].take().expect("each index once")).collect();
+        Stream { t, v }
+    }
+
+    /// The median time between samples `[s]` (0 for fewer than two).
+    fn period(&self) -> f64 {
+        let mut d: Vec<f64> = self.t.windows(2).map(|w| w[1] - w[0]).collect();
+        if d.is_empty() {
+            return 0.0;
+        }
+        d.sort_by(f64::total_cmp);
+        d[d.len() / 2]
+    }
+
+    /// The sample stamped nearest `t`, if one is within `tol`.
+    fn nearest(&self, t: f64, tol: f64) -> Option<&T> {
+        let i = self.t.partition_point(|&x| x < t);
+        [i.checked_sub(1), (i < self.t.len()).then_some(i)]
+            .into_iter()
+            .flatten()
+            .filter(|&k| (self.t[k] - t).abs() <= tol)
+            .min_by(|&a, &b| (self.t[a] - t).abs().total_cmp(&(self.t[b] - t).abs()))
+            .map(|k| &self.v[k])
+    }
+
+    /// The last sample stamped at or before `t`.
+    fn latest(&self, t: f64) -> Option<&T> {
+        let i = self.t.partition_point(|&x| x <= t);
+        i.checked_sub(1).map(|k| &self.v[k])
+    }
+}
+
+/// The recording's samples, one per state of module 1, each joined with the other modules' (and
+/// the host's) states of the same stamp, or the nearest within one period: the recorder writes
+/// states in the order they arrived, and a tick's state of module 2 may come after module 1's,
+/// so "the latest seen" would pair module 1 with module 2 one period old (a 1 ms skew between
+/// the modules' joints, which biases the coupled inertias with the motion's speed).
 fn read_recording(
     path: &Path,
     spec: &ArmSpec,
@@ -277,28 +335,25 @@ fn read_recording(
     let map = MotorMap::new(spec)?;
     let n = spec.n_units();
     let host = spec.host_dof();
-    let mut latest: Vec<Option<ModuleState>> = vec![None; n];
-    let mut host_state: Option<HostState> = None;
-    let mut out = Recording {
-        qd: Some(Vec::new()),
-        ..Recording::default()
-    };
-    let mut skipped = 0usize;
-    let mut last_t = f64::NEG_INFINITY;
-    let mut holding = false;
+    let mut modules: Vec<Stream<ModuleState>> = (0..n).map(|_| Stream::new()).collect();
+    let mut host_states: Stream<HostState> = Stream::new();
+    let mut gripper: Stream<bool> = Stream::new();
     for s in rec.samples() {
         let s = s?;
         if host > 0 && s.topic == "host/state" {
-            host_state = Some(s.decode::<HostState>()?);
+            let h = s.decode::<HostState>()?;
+            host_states.t.push(h.header.stamp_ns as f64 * 1e-9);
+            host_states.v.push(h);
             continue;
         }
         if s.topic == "gripper/state" {
             let g = s.decode::<GripperState>()?;
-            holding = g.holding != 0;
             held.gripper_states += 1;
-            if holding {
+            if g.holding != 0 {
                 held.reported_kg = held.reported_kg.max(g.held_mass_kg);
             }
+            gripper.t.push(g.header.stamp_ns as f64 * 1e-9);
+            gripper.v.push(g.holding != 0);
             continue;
         }
         let Some(k) = s
@@ -313,28 +368,44 @@ fn read_recording(
             continue;
         }
         let state = s.decode::<ModuleState>()?;
-        latest[k - 1] = Some(state);
-        if k != 1 {
-            continue;
-        }
-        let all: Option<Vec<&ModuleState>> = latest.iter().map(Option::as_ref).collect();
-        let (Some(all), true) = (all, host == 0 || host_state.is_some()) else {
+        modules[k - 1].t.push(state.header.stamp_ns as f64 * 1e-9);
+        modules[k - 1].v.push(state);
+    }
+    let modules: Vec<Stream<ModuleState>> = modules.into_iter().map(Stream::sorted).collect();
+    let host_states = host_states.sorted();
+    let gripper = gripper.sorted();
+    let tol: Vec<f64> = modules.iter().map(Stream::period).collect();
+    let host_tol = host_states.period();
+    let mut out = Recording {
+        qd: Some(Vec::new()),
+        ..Recording::default()
+    };
+    let mut skipped = 0usize;
+    for (&t, first) in modules[0].t.iter().zip(&modules[0].v) {
+        let all: Option<Vec<&ModuleState>> = std::iter::once(Some(first))
+            .chain((1..n).map(|k| modules[k].nearest(t, tol[k])))
+            .collect();
+        let host_state = if host > 0 {
+            host_states.nearest(t, host_tol).map(Some)
+        } else {
+            Some(None)
+        };
+        let (Some(all), Some(host_state)) = (all, host_state) else {
             skipped += 1;
             continue;
         };
+        let holding = gripper.latest(t).copied().unwrap_or(false);
         let in_modes = all
             .iter()
             .zip(modes.modes())
             .all(|(m, want)| m.mode() == Some(*want));
-        let t = state.header.stamp_ns as f64 * 1e-9;
-        if !in_modes || t <= last_t || (held.only_holding && !holding) {
+        if !in_modes || (held.only_holding && !holding) {
             skipped += 1;
             continue;
         }
-        last_t = t;
         let mut q = vec![0.0; spec.dof()];
         let mut qd = vec![0.0; spec.dof()];
-        if let Some(h) = &host_state {
+        if let Some(h) = host_state {
             q[..host].copy_from_slice(&h.q()[..host]);
             qd[..host].copy_from_slice(&h.qd()[..host]);
         }
@@ -553,4 +624,93 @@ fn write_overlay(
     std::fs::write(out, pbt_model::identified_text(&sets, &comment))
         .with_context(|| format!("{}", out.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pbt_mcap::McapWriter;
+    use pbt_msgs::MODE_BENDING;
+
+    fn two_modules() -> ArmSpec {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../configs");
+        pbt_model::load(&root.join("two_module_arm.toml")).unwrap()
+    }
+
+    /// A recording of both modules' states, each with its stamp `[ns]` as φ; module 2's state
+    /// of a tick is written after module 1's, as the recorder receives them.
+    fn recording(name: &str, stamps: &[(u64, Option<u64>)]) -> std::path::PathBuf {
+        let path = std::env::temp_dir().join(format!("pbt-join-{name}-{}.mcap", std::process::id()));
+        let mut w = McapWriter::create(&path, "join").unwrap();
+        let ch = [
+            w.channel::<ModuleState>("module/1/state").unwrap(),
+            w.channel::<ModuleState>("module/2/state").unwrap(),
+        ];
+        for (i, (t1, t2)) in stamps.iter().enumerate() {
+            for (k, t) in [(0usize, Some(*t1)), (1, *t2)] {
+                let Some(t) = t else { continue };
+                let mut s = ModuleState {
+                    module: k as u16 + 1,
+                    mode: MODE_BENDING,
+                    phi_rad: t as f64 * 1e-9,
+                    ..ModuleState::default()
+                };
+                s.header.sequence = i as u64 + 1;
+                s.header.stamp_ns = t;
+                w.write(ch[k], &s, t).unwrap();
+            }
+        }
+        w.finish().unwrap();
+        path
+    }
+
+    fn read(path: &Path) -> (Recording, usize) {
+        let spec = two_modules();
+        let modes: ModeString = "BB".parse().unwrap();
+        let out = read_recording(path, &spec, &modes, &mut Held::default()).unwrap();
+        std::fs::remove_file(path).unwrap();
+        out
+    }
+
+    #[test]
+    fn each_sample_joins_the_other_modules_state_of_the_same_stamp() {
+        let ms = 1_000_000u64;
+        let stamps: Vec<_> = (1..=50).map(|i| (i * ms, Some(i * ms))).collect();
+        let (rec, skipped) = read(&recording("same", &stamps));
+        assert_eq!((rec.t.len(), skipped), (50, 0));
+        let spec = two_modules();
+        for (t, q) in rec.t.iter().zip(&rec.q) {
+            // Not module 2's state of the tick before, though it was the latest one seen.
+            assert_eq!(q[spec.phi_index(0)], *t);
+            assert_eq!(q[spec.phi_index(1)], *t);
+        }
+    }
+
+    #[test]
+    fn free_running_modules_join_the_nearest_state_and_a_gap_skips_the_sample() {
+        let ms = 1_000_000u64;
+        // Module 2 reads 0.4 ms after module 1; its state of tick 20 is missing.
+        let stamps: Vec<_> = (1..=50)
+            .map(|i| (i * ms, (i != 20).then_some(i * ms + 400_000)))
+            .collect();
+        let (rec, skipped) = read(&recording("free", &stamps));
+        let spec = two_modules();
+        // Tick 20's nearest is tick 19's or 21's, 0.6 ms off: within the 1 ms period, so kept.
+        assert_eq!((rec.t.len(), skipped), (50, 0));
+        for (i, (t, q)) in rec.t.iter().zip(&rec.q).enumerate() {
+            let d = q[spec.phi_index(1)] - t;
+            if i + 1 == 20 {
+                assert!((d + 0.0006).abs() < 1e-12, "{d}");
+            } else {
+                assert!((d - 0.0004).abs() < 1e-12, "{d}");
+            }
+        }
+        // Module 2 silent for 5 ms: the three states of module 1 more than a period from any of
+        // module 2's have no partner.
+        let stamps: Vec<_> = (1..=50)
+            .map(|i| (i * ms, (!(20..25).contains(&i)).then_some(i * ms)))
+            .collect();
+        let (rec, skipped) = read(&recording("gap", &stamps));
+        assert_eq!((rec.t.len(), skipped), (47, 3));
+    }
 }
