@@ -288,7 +288,10 @@ impl<T> Stream<T> {
         ix.dedup_by(|b, a| self.t[*a] == self.t[*b]);
         let mut slots: Vec<Option<T>> = self.v.drain(..).map(Some).collect();
         let t = ix.iter().map(|&i| self.t[i]).collect();
-        let v = ix.iter().map(|&i| slots[i].take().expect("each index once")).collect();
+        let v = ix
+            .iter()
+            .map(|&i| slots[i].take().expect("each index once"))
+            .collect();
         Stream { t, v }
     }
 
@@ -640,7 +643,8 @@ mod tests {
     /// A recording of both modules' states, each with its stamp `[ns]` as φ; module 2's state
     /// of a tick is written after module 1's, as the recorder receives them.
     fn recording(name: &str, stamps: &[(u64, Option<u64>)]) -> std::path::PathBuf {
-        let path = std::env::temp_dir().join(format!("pbt-join-{name}-{}.mcap", std::process::id()));
+        let path =
+            std::env::temp_dir().join(format!("pbt-join-{name}-{}.mcap", std::process::id()));
         let mut w = McapWriter::create(&path, "join").unwrap();
         let ch = [
             w.channel::<ModuleState>("module/1/state").unwrap(),

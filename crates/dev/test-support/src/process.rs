@@ -116,6 +116,23 @@ pub struct Launcher {
     _slot: Option<Slot>,
 }
 
+/// A test that fails while its launch runs stops it (SIGTERM: the launch shuts down in order;
+/// SIGKILL after 10 s), so the next tests do not share the machine with a leftover arm.
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        if !matches!(self.child.try_wait(), Ok(None)) {
+            return;
+        }
+        crate::term(self.child.id());
+        let end = Instant::now() + Duration::from_secs(10);
+        while matches!(self.child.try_wait(), Ok(None)) && Instant::now() < end {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 impl Launcher {
     /// Starts `pbt launch CONFIG --no-build ARGS…` in one of the concurrent-launch slots
     /// (`PBT_E2E_LAUNCHES`).
