@@ -49,13 +49,10 @@ fn output(c: Child) -> String {
     )
 }
 
-#[test]
-fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_write_them() {
-    let ns = namespace("bridge");
-    let dir = std::env::temp_dir().join(&ns);
-    std::fs::create_dir_all(&dir).unwrap();
+/// The two-module arm (`configs/two_module_arm.toml`) with the arm side of a bridge in its
+/// launch, written to `dir/name`; also the Zenoh ports of the arm's and the far side.
+fn bridged_arm(dir: &Path, name: &str) -> (std::path::PathBuf, u16, u16) {
     let (arm_port, far_port) = (free_port(), free_port());
-    // The two-module arm with the arm side of a bridge in its launch.
     let configs = root().join("configs");
     let text = std::fs::read_to_string(configs.join("two_module_arm.toml"))
         .unwrap()
@@ -67,8 +64,29 @@ fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_wri
                 "[launch]\nbridge = {{ listen = [\"tcp/127.0.0.1:{arm_port}\"], connect = [\"tcp/127.0.0.1:{far_port}\"] }}\n"
             ),
         );
-    let cfg = dir.join("bridged.toml");
+    let cfg = dir.join(name);
     std::fs::write(&cfg, text).unwrap();
+    (cfg, arm_port, far_port)
+}
+
+/// `pbt bridge --remote` on the far host, to the arm of `cfg` in `ns`.
+fn far_bridge_command(ns: &str, cfg: &Path, (arm_port, far_port): (u16, u16)) -> Command {
+    let mut c = far(&["bridge", "--namespace", ns, "--remote"]);
+    c.arg("--config")
+        .arg(cfg)
+        .args(["--listen", &format!("tcp/127.0.0.1:{far_port}")])
+        .args(["--connect", &format!("tcp/127.0.0.1:{arm_port}")])
+        .stdout(Stdio::null());
+    c
+}
+
+#[test]
+fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_write_them() {
+    let ns = namespace("bridge");
+    let dir = std::env::temp_dir().join(&ns);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (cfg, arm_port, far_port) = bridged_arm(&dir, "bridged.toml");
+    let configs = root().join("configs");
     // Alone: two bridges, two recorders and a logger beside the arm load two cores like a
     // second launch, and a relay not served for 32 ms loses samples.
     // The demo, then a hold that keeps the arm up while its own bridge is killed too.
@@ -91,12 +109,8 @@ fn a_far_host_sees_the_arms_states_through_the_bridge_bit_for_bit_and_cannot_wri
         ],
     );
     l.wait_for("all 7 processes ready");
-    let mut far_bridge = far(&["bridge", "--namespace", &ns, "--remote", "-v"])
-        .arg("--config")
-        .arg(&cfg)
-        .args(["--listen", &format!("tcp/127.0.0.1:{far_port}")])
-        .args(["--connect", &format!("tcp/127.0.0.1:{arm_port}")])
-        .stdout(Stdio::null())
+    let mut far_bridge = far_bridge_command(&ns, &cfg, (arm_port, far_port))
+        .arg("-v")
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -341,19 +355,7 @@ fn an_arm_at_rest_loses_no_state_across_the_bridge() {
     let ns = namespace("calm");
     let dir = std::env::temp_dir().join(&ns);
     std::fs::create_dir_all(&dir).unwrap();
-    let (arm_port, far_port) = (free_port(), free_port());
-    let text = std::fs::read_to_string(root().join("configs/two_module_arm.toml"))
-        .unwrap()
-        .replace("\"scenes/", &format!("\"{}/configs/scenes/", root().display()))
-        .replace("\"tasks/", &format!("\"{}/configs/tasks/", root().display()))
-        .replace(
-            "[launch]\n",
-            &format!(
-                "[launch]\nbridge = {{ listen = [\"tcp/127.0.0.1:{arm_port}\"], connect = [\"tcp/127.0.0.1:{far_port}\"] }}\n"
-            ),
-        );
-    let cfg = dir.join("calm.toml");
-    std::fs::write(&cfg, text).unwrap();
+    let (cfg, arm_port, far_port) = bridged_arm(&dir, "calm.toml");
     let mut l = Launcher::start_alone(
         cfg.to_str().unwrap(),
         &[
@@ -367,12 +369,7 @@ fn an_arm_at_rest_loses_no_state_across_the_bridge() {
         ],
     );
     l.wait_for("all 7 processes ready");
-    let mut far_bridge = far(&["bridge", "--namespace", &ns, "--remote"])
-        .arg("--config")
-        .arg(&cfg)
-        .args(["--listen", &format!("tcp/127.0.0.1:{far_port}")])
-        .args(["--connect", &format!("tcp/127.0.0.1:{arm_port}")])
-        .stdout(Stdio::null())
+    let mut far_bridge = far_bridge_command(&ns, &cfg, (arm_port, far_port))
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
