@@ -326,8 +326,8 @@ impl<T> Stream<T> {
 /// The recording's samples, one per state of module 1, each joined with the other modules' (and
 /// the host's) states of the same stamp, or the nearest within one period: the recorder writes
 /// states in the order they arrived, and a tick's state of module 2 may come after module 1's,
-/// so "the latest seen" would pair module 1 with module 2 one period old (a 1 ms skew between
-/// the modules' joints, which biases the coupled inertias with the motion's speed).
+/// so "the latest seen" paired module 1 with module 2 one period old (a 1 ms skew between the
+/// modules' joints; in a lockstep recording, at every tick).
 fn read_recording(
     path: &Path,
     spec: &ArmSpec,
