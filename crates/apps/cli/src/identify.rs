@@ -637,7 +637,7 @@ mod tests {
 
     fn two_modules() -> ArmSpec {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../configs");
-        pbt_model::load(&root.join("two_module_arm.toml")).unwrap()
+        pbt_model::load(root.join("two_module_arm.toml")).unwrap()
     }
 
     /// A recording of both modules' states, each with its stamp `[ns]` as φ; module 2's state
