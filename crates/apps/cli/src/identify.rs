@@ -282,16 +282,11 @@ impl<T> Stream<T> {
     }
 
     /// Sorts by stamp and keeps the first sample of each stamp (a republished one adds nothing).
-    fn sorted(mut self) -> Self {
-        let mut ix: Vec<usize> = (0..self.t.len()).collect();
-        ix.sort_by(|&a, &b| self.t[a].total_cmp(&self.t[b]));
-        ix.dedup_by(|b, a| self.t[*a] == self.t[*b]);
-        let mut slots: Vec<Option<T>> = self.v.drain(..).map(Some).collect();
-        let t = ix.iter().map(|&i| self.t[i]).collect();
-        let v = ix
-            .iter()
-            .map(|&i| slots[i].take().expect("each index once"))
-            .collect();
+    fn sorted(self) -> Self {
+        let mut pairs: Vec<(f64, T)> = self.t.into_iter().zip(self.v).collect();
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        pairs.dedup_by(|b, a| a.0 == b.0);
+        let (t, v) = pairs.into_iter().unzip();
         Stream { t, v }
     }
 
