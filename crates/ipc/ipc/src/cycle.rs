@@ -127,6 +127,11 @@ fn duration_ns(d: Duration) -> u64 {
     u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
 }
 
+/// The first multiple of `period_ns` at or after `now_ns`.
+fn aligned_start_ns(now_ns: u64, period_ns: u64) -> u64 {
+    now_ns.div_ceil(period_ns).saturating_mul(period_ns)
+}
+
 /// What follows cycle `index` of a loop of `period_ns` whose thread woke up at `woke_ns` and
 /// whose work ended at `end_ns` (both since the start of slot 0): the next slot (strictly after
 /// `end_ns`, no catch-up bursts) and the skipped slots in between, split into those that had
@@ -246,6 +251,11 @@ pub struct CycleOptions {
     /// wake-up by up to that much. The setting stays with the thread after the loop. By default,
     /// this is `true`.
     pub min_timer_slack: bool,
+    /// Put slot 0 on the next multiple of the period on `CLOCK_MONOTONIC`, so loops of one
+    /// period in different processes start their cycles together (an arm's drivers, like the
+    /// devices of one bus: the nodes fed by them then wake once for all modules' states). By
+    /// default, this is `false` (slot 0 is when the loop starts).
+    pub aligned: bool,
 }
 
 impl CycleOptions {
@@ -257,6 +267,7 @@ impl CycleOptions {
             max_cycles: None,
             sleep: SleepMode::Absolute,
             min_timer_slack: true,
+            aligned: false,
         }
     }
 }
@@ -319,7 +330,11 @@ impl Node {
             return self.run_turns(opts, stage, hb, stats, f);
         }
         let heartbeat_every_ns = duration_ns(opts.heartbeat_every);
-        let t0_ns = monotonic_ns();
+        let t0_ns = if opts.aligned {
+            aligned_start_ns(monotonic_ns(), period_ns)
+        } else {
+            monotonic_ns()
+        };
         let mut next_hb_ns = t0_ns;
         let mut missed_since_hb = 0u64;
         let mut index = 0u64;
@@ -476,6 +491,16 @@ mod tests {
     }
 
     const MS: u64 = 1_000_000;
+
+    #[test]
+    fn aligned_loops_started_apart_share_their_slots() {
+        // Two loops started 0.37 ms apart tick on the same grid; a start on the grid keeps it.
+        let a = aligned_start_ns(5 * MS + 120_000, MS);
+        let b = aligned_start_ns(5 * MS + 490_000, MS);
+        assert_eq!((a, b), (6 * MS, 6 * MS));
+        assert_eq!(aligned_start_ns(7 * MS, MS), 7 * MS);
+        assert_eq!(aligned_start_ns(7 * MS + 1, MS), 8 * MS);
+    }
 
     #[test]
     fn a_cycle_in_time_misses_nothing() {

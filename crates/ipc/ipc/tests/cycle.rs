@@ -71,6 +71,29 @@ fn run_loop(
     out
 }
 
+#[test]
+fn aligned_loops_in_two_threads_started_apart_run_on_one_grid() {
+    // Two aligned loops, the second started 2.4 ms after the first: every slot of both is a
+    // multiple of the period on the monotonic clock, so their cycles begin together.
+    let a = std::thread::spawn(|| run_loop("align-a", 20, |o| o.aligned = true, |_| {}));
+    std::thread::sleep(Duration::from_micros(2_400));
+    let b = run_loop("align-b", 20, |o| o.aligned = true, |_| {});
+    let a = a.join().unwrap();
+    for (seen, _) in [&a, &b] {
+        assert_eq!(seen.len(), 20);
+        for s in seen {
+            assert_eq!(s.scheduled_ns % MS, 0, "{s:?}");
+        }
+    }
+    let slots: std::collections::HashSet<u64> = a.0.iter().map(|s| s.scheduled_ns).collect();
+    assert!(
+        b.0.iter().any(|s| slots.contains(&s.scheduled_ns)),
+        "no common slot: {:?} / {:?}",
+        a.0.first(),
+        b.0.first()
+    );
+}
+
 /// Slots that had begun when cycle `s` started: what the loop must count as late wake-ups.
 fn begun_before_start(s: &Seen) -> u64 {
     s.lateness_ns / MS

@@ -892,6 +892,10 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
     let period_ns = wake_ns(opts.rate_hz);
     let mut cycle_opts = CycleOptions::new(Duration::from_nanos(period_ns));
     cycle_opts.max_cycles = opts.max_cycles;
+    // Every module's driver ticks on one grid, as the motors of one bus would: the module
+    // states of a period come out together, and the kinematics and dynamics processes compute
+    // once for all of them instead of once per module.
+    cycle_opts.aligned = true;
     if opts.lockstep {
         node.set_lockstep(pbt_msgs::STAGE_DRIVERS);
     }
