@@ -127,9 +127,11 @@ fn duration_ns(d: Duration) -> u64 {
     u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
 }
 
-/// The first multiple of `period_ns` at or after `now_ns`.
-fn aligned_start_ns(now_ns: u64, period_ns: u64) -> u64 {
-    now_ns.div_ceil(period_ns).saturating_mul(period_ns)
+/// The first time at or after `now_ns` that is a whole number of periods plus `phase_ns`.
+fn aligned_start_ns(now_ns: u64, period_ns: u64, phase_ns: u64) -> u64 {
+    let phase_ns = phase_ns % period_ns;
+    let k = now_ns.saturating_sub(phase_ns).div_ceil(period_ns);
+    (k.saturating_mul(period_ns) + phase_ns).max(phase_ns)
 }
 
 /// What follows cycle `index` of a loop of `period_ns` whose thread woke up at `woke_ns` and
@@ -251,11 +253,12 @@ pub struct CycleOptions {
     /// wake-up by up to that much. The setting stays with the thread after the loop. By default,
     /// this is `true`.
     pub min_timer_slack: bool,
-    /// Put slot 0 on the next multiple of the period on `CLOCK_MONOTONIC`, so loops of one
-    /// period in different processes start their cycles together (an arm's drivers, like the
-    /// devices of one bus: the nodes fed by them then wake once for all modules' states). By
-    /// default, this is `false` (slot 0 is when the loop starts).
-    pub aligned: bool,
+    /// Put every slot at a whole number of periods plus this phase on `CLOCK_MONOTONIC`, so
+    /// loops of one period in different processes keep a fixed phase to each other: an arm's
+    /// drivers at phase 0 tick together, like the devices of one bus (the nodes fed by their
+    /// states then wake once for all modules), and the simulated world half a period after
+    /// them. By default, this is `None` (slot 0 is when the loop starts).
+    pub phase: Option<Duration>,
 }
 
 impl CycleOptions {
@@ -267,7 +270,7 @@ impl CycleOptions {
             max_cycles: None,
             sleep: SleepMode::Absolute,
             min_timer_slack: true,
-            aligned: false,
+            phase: None,
         }
     }
 }
@@ -330,10 +333,9 @@ impl Node {
             return self.run_turns(opts, stage, hb, stats, f);
         }
         let heartbeat_every_ns = duration_ns(opts.heartbeat_every);
-        let t0_ns = if opts.aligned {
-            aligned_start_ns(monotonic_ns(), period_ns)
-        } else {
-            monotonic_ns()
+        let t0_ns = match opts.phase {
+            Some(phase) => aligned_start_ns(monotonic_ns(), period_ns, duration_ns(phase)),
+            None => monotonic_ns(),
         };
         let mut next_hb_ns = t0_ns;
         let mut missed_since_hb = 0u64;
@@ -495,11 +497,22 @@ mod tests {
     #[test]
     fn aligned_loops_started_apart_share_their_slots() {
         // Two loops started 0.37 ms apart tick on the same grid; a start on the grid keeps it.
-        let a = aligned_start_ns(5 * MS + 120_000, MS);
-        let b = aligned_start_ns(5 * MS + 490_000, MS);
+        let a = aligned_start_ns(5 * MS + 120_000, MS, 0);
+        let b = aligned_start_ns(5 * MS + 490_000, MS, 0);
         assert_eq!((a, b), (6 * MS, 6 * MS));
-        assert_eq!(aligned_start_ns(7 * MS, MS), 7 * MS);
-        assert_eq!(aligned_start_ns(7 * MS + 1, MS), 8 * MS);
+        assert_eq!(aligned_start_ns(7 * MS, MS, 0), 7 * MS);
+        assert_eq!(aligned_start_ns(7 * MS + 1, MS, 0), 8 * MS);
+        // Half a period after the grid: before and after the half, and a phase past a period.
+        assert_eq!(aligned_start_ns(7 * MS + 100, MS, MS / 2), 7 * MS + MS / 2);
+        assert_eq!(
+            aligned_start_ns(7 * MS + 600_000, MS, MS / 2),
+            8 * MS + MS / 2
+        );
+        assert_eq!(
+            aligned_start_ns(7 * MS + 100, MS, 3 * MS / 2),
+            7 * MS + MS / 2
+        );
+        assert_eq!(aligned_start_ns(100, MS, MS / 2), MS / 2);
     }
 
     #[test]

@@ -72,12 +72,13 @@ fn run_loop(
 }
 
 #[test]
-fn aligned_loops_in_two_threads_started_apart_run_on_one_grid() {
+fn loops_with_a_phase_started_apart_run_on_one_grid() {
     // Two aligned loops, the second started 2.4 ms after the first: every slot of both is a
     // multiple of the period on the monotonic clock, so their cycles begin together.
-    let a = std::thread::spawn(|| run_loop("align-a", 20, |o| o.aligned = true, |_| {}));
+    let on_grid = |o: &mut CycleOptions| o.phase = Some(Duration::ZERO);
+    let a = std::thread::spawn(move || run_loop("align-a", 20, on_grid, |_| {}));
     std::thread::sleep(Duration::from_micros(2_400));
-    let b = run_loop("align-b", 20, |o| o.aligned = true, |_| {});
+    let b = run_loop("align-b", 20, on_grid, |_| {});
     let a = a.join().unwrap();
     for (seen, _) in [&a, &b] {
         assert_eq!(seen.len(), 20);
@@ -92,6 +93,16 @@ fn aligned_loops_in_two_threads_started_apart_run_on_one_grid() {
         a.0.first(),
         b.0.first()
     );
+    // A loop at phase 0.3 ms keeps 0.3 ms after that grid.
+    let (c, _) = run_loop(
+        "align-c",
+        5,
+        |o| o.phase = Some(Duration::from_micros(300)),
+        |_| {},
+    );
+    for s in &c {
+        assert_eq!(s.scheduled_ns % MS, 300_000, "{s:?}");
+    }
 }
 
 /// Slots that had begun when cycle `s` started: what the loop must count as late wake-ups.

@@ -895,7 +895,7 @@ pub fn run(opts: HostOptions) -> Result<RunReport, HostError> {
     // Every module's driver ticks on one grid, as the motors of one bus would: the module
     // states of a period come out together, and the kinematics and dynamics processes compute
     // once for all of them instead of once per module.
-    cycle_opts.aligned = true;
+    cycle_opts.phase = Some(Duration::ZERO);
     if opts.lockstep {
         node.set_lockstep(pbt_msgs::STAGE_DRIVERS);
     }

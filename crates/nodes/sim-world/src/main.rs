@@ -204,6 +204,9 @@ fn run(args: Args) -> Result<()> {
     let period = Duration::from_secs_f64(1.0 / args.rate);
     let mut opts = CycleOptions::new(period);
     opts.max_cycles = args.max_steps;
+    // Half a period after the drivers' grid (they tick at phase 0): the world's step and the
+    // drivers' cycles do not compete for the cores at one instant.
+    opts.phase = Some(period / 2);
     let mut reading = ModuleReading::default();
     let mut at_rest: Vec<State> = Vec::new();
     let mut state = State {
