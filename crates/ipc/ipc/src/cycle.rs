@@ -131,7 +131,7 @@ fn duration_ns(d: Duration) -> u64 {
 fn aligned_start_ns(now_ns: u64, period_ns: u64, phase_ns: u64) -> u64 {
     let phase_ns = phase_ns % period_ns;
     let k = now_ns.saturating_sub(phase_ns).div_ceil(period_ns);
-    (k.saturating_mul(period_ns) + phase_ns).max(phase_ns)
+    k.saturating_mul(period_ns) + phase_ns
 }
 
 /// What follows cycle `index` of a loop of `period_ns` whose thread woke up at `woke_ns` and

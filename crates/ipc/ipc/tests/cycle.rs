@@ -73,7 +73,7 @@ fn run_loop(
 
 #[test]
 fn loops_with_a_phase_started_apart_run_on_one_grid() {
-    // Two aligned loops, the second started 2.4 ms after the first: every slot of both is a
+    // Two loops at phase 0, the second started 2.4 ms after the first: every slot of both is a
     // multiple of the period on the monotonic clock, so their cycles begin together.
     let on_grid = |o: &mut CycleOptions| o.phase = Some(Duration::ZERO);
     let a = std::thread::spawn(move || run_loop("align-a", 20, on_grid, |_| {}));
