@@ -151,7 +151,7 @@ fn scripted_launch_reaches_its_goals_and_leaves_nothing() {
 fn processes_wait_and_are_pinned_as_the_config_says() {
     let ns = namespace("tuned");
     let last = std::thread::available_parallelism().map_or(1, |n| n.get()) - 1;
-    let cfg = config_with(
+    let (_dir, cfg) = config_with(
         "tuned",
         &format!(
             "processes = [\"kinematics\", \"dynamics\"]\nwait = {{ dynamics = \"spin\", kinematics = \"hybrid:300\" }}\ncpus = {{ dynamics = [{last}], kinematics = [0] }}"
@@ -228,7 +228,6 @@ fn processes_wait_and_are_pinned_as_the_config_says() {
     let (code, out) = l.finish();
     assert_eq!(code, 0, "{out}");
     assert!(shm_files(&ns).is_empty(), "{:?}", shm_files(&ns));
-    std::fs::remove_dir_all(cfg.parent().unwrap()).unwrap();
 }
 
 /// A task file naming a scene and a target by object name: the planner plans around the
@@ -408,8 +407,7 @@ fn killing_the_launcher_leaves_no_orphan() {
 
 #[test]
 fn bad_config_is_refused_before_anything_starts() {
-    let dir = std::env::temp_dir().join(namespace("badcfg"));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = pbt_test_support::TempDir::new("e2e-badcfg");
     let cfg = dir.join("bad.toml");
     std::fs::write(
         &cfg,
@@ -609,16 +607,16 @@ fn signal(pid: u32, signal: &str) {
     assert!(ok, "kill {signal} {pid}");
 }
 
-/// The arm config with a `[launch]` table appended, in a fresh file (its scene file named by
-/// its absolute path, since a relative one is relative to the config's folder).
-fn config_with(tag: &str, launch: &str) -> std::path::PathBuf {
+/// The arm config with a `[launch]` table appended, in a fresh folder (its scene file named by
+/// its absolute path, since a relative one is relative to the config's folder), removed when
+/// the returned guard drops.
+fn config_with(tag: &str, launch: &str) -> (pbt_test_support::TempDir, std::path::PathBuf) {
     let configs = root().join("configs");
     let text = std::fs::read_to_string(root().join(ARM))
         .expect("arm config")
         .replace("\"scenes/", &format!("\"{}/scenes/", configs.display()))
         .replace("\"tasks/", &format!("\"{}/tasks/", configs.display()));
-    let dir = std::env::temp_dir().join(format!("pbt-e2e-{}-{tag}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = pbt_test_support::TempDir::new(&format!("e2e-{tag}"));
     let path = dir.join("arm.toml");
     // The arm config has a `[launch]` table already: the test's lines go into it.
     let text = if text.contains("\n[launch]\n") {
@@ -627,14 +625,14 @@ fn config_with(tag: &str, launch: &str) -> std::path::PathBuf {
         format!("{text}\n[launch]\n{launch}\n")
     };
     std::fs::write(&path, text).unwrap();
-    path
+    (dir, path)
 }
 
 #[test]
 fn a_hung_process_gets_sigterm_first_then_sigkill_and_is_restarted() {
     let ns = namespace("hung");
     // A grace long enough that a loaded machine still stops the resumed driver in order.
-    let cfg = config_with("hung", "stop_grace_s = 6.0");
+    let (_dir, cfg) = config_with("hung", "stop_grace_s = 6.0");
     let mut l = Launcher::start(
         cfg.to_str().unwrap(),
         &[
@@ -696,7 +694,7 @@ fn a_hung_process_gets_sigterm_first_then_sigkill_and_is_restarted() {
 #[test]
 fn restarts_back_off_and_the_launch_gives_up_after_max_restarts() {
     let ns = namespace("giveup");
-    let config = config_with("giveup", "restart = { max_restarts = 2, backoff_ms = 400 }");
+    let (_dir, config) = config_with("giveup", "restart = { max_restarts = 2, backoff_ms = 400 }");
     let mut l = Launcher::start(
         config.to_str().unwrap(),
         &[

@@ -188,6 +188,7 @@ fn bad_config_names_file_line_and_field() {
         err.contains("bad.toml:3") && err.contains("unit 2 (medium)") && err.contains("theta_max"),
         "{err}"
     );
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

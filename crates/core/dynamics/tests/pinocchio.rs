@@ -14,7 +14,7 @@ use pbt_dynamics::Dynamics;
 use pbt_kinematics::{urdf, Arm};
 use pbt_model::sampling::SplitMix64;
 use pbt_model::{ArmSpec, Mode, ModeString, Size, UnitSpec};
-use pbt_test_support::pinocchio::Pinocchio;
+use pbt_test_support::{pinocchio::Pinocchio, TempDir};
 use serde_json::{json, Value};
 
 fn floats(v: &Value) -> Vec<f64> {
@@ -27,14 +27,6 @@ fn floats(v: &Value) -> Vec<f64> {
 
 fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-9 * b.abs().max(1.0)
-}
-
-fn temp_urdf(name: &str, text: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("pbt-dynamics-pin-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(name);
-    std::fs::write(&path, text).unwrap();
-    path
 }
 
 /// Compares τ, M, g and the energies of `spec` in `m` with Pinocchio on `samples` random states.
@@ -50,6 +42,7 @@ fn check(
     let d = Dynamics::new(spec, m).unwrap();
     let idx = urdf::joint_indices(&kin, m);
     let mut rng = SplitMix64::new(seed);
+    let dir = TempDir::new("dynamics-pin");
     for s in 0..samples {
         let (q, mut v, mut a) = random_state(spec, m, &mut rng);
         for (i, mode) in m.modes().iter().enumerate() {
@@ -58,10 +51,8 @@ fn check(
                 a[spec.theta_index(i)] = 0.0;
             }
         }
-        let path = temp_urdf(
-            &format!("{tag}-{s}.urdf"),
-            &urdf::export(&kin, m, &q).unwrap(),
-        );
+        let path = dir.join(format!("{tag}-{s}.urdf"));
+        std::fs::write(&path, urdf::export(&kin, m, &q).unwrap()).unwrap();
         let pick = |x: &[f64]| -> Vec<f64> { idx.iter().map(|&i| x[i]).collect() };
         let (qu, vu, au) = (pick(&q), pick(&v), pick(&a));
         let what = format!("{tag} ({m}, sample {s}, q = {q:?})");

@@ -4,15 +4,7 @@
 use pbt_kinematics::{urdf, Arm, FrameName};
 use pbt_model::{ArmSpec, ModeString};
 
-use pbt_test_support::{pinocchio::Pinocchio, root as workspace};
-
-fn temp_file(name: &str, text: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("pbt-urdf-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(name);
-    std::fs::write(&path, text).unwrap();
-    path
-}
+use pbt_test_support::{pinocchio::Pinocchio, root as workspace, TempDir};
 
 fn link_name(unit: usize, name: FrameName) -> Option<String> {
     match name {
@@ -26,6 +18,7 @@ fn link_name(unit: usize, name: FrameName) -> Option<String> {
 }
 
 fn check_against_pinocchio(tag: &str, arm: &Arm, cases: &[(&str, Vec<f64>)]) {
+    let dir = TempDir::new("urdf-test");
     let mut requests = Vec::new();
     let mut expected = Vec::new();
     for (k, (m, q)) in cases.iter().enumerate() {
@@ -38,7 +31,8 @@ fn check_against_pinocchio(tag: &str, arm: &Arm, cases: &[(&str, Vec<f64>)]) {
             .filter(|n| n.has_tag_name("joint"))
             .count();
         assert_eq!(links, joints + 1, "a tree has one link more than joints");
-        let path = temp_file(&format!("{tag}-{k}.urdf"), &text);
+        let path = dir.join(format!("{tag}-{k}.urdf"));
+        std::fs::write(&path, &text).unwrap();
         let q_urdf: Vec<f64> = urdf::joint_indices(arm, &modes)
             .iter()
             .map(|&i| q[i])

@@ -1,5 +1,5 @@
 //! Lockstep runs: the world process is the clock. It steps once per tick, then hands out the
-//! tick's turns stage by stage (`pbt_msgs::STAGE_*`) on `lockstep/turn`, and moves on only when
+//! tick's turns stage by stage (`pbt_msgs::STAGE_*`) on `lockstep/turn/<stage>`, and moves on only when
 //! every participant of the stage has reported its turn over on `lockstep/done`. A participant's
 //! clock ([`pbt_model::clock::monotonic_ns`]) is the tick's simulated time during its turn, so
 //! stamps, ages and timeouts are those of the simulation, not of the machine: two runs with the
@@ -78,7 +78,7 @@ impl Participant {
     pub fn join(node: &Node, stage: u8) -> Result<Self, LockstepError> {
         let ns = node.namespace();
         let p = Self {
-            turns: node.waking_subscriber(&ns.lockstep_turn())?,
+            turns: node.waking_subscriber(&ns.lockstep_turn(stage))?,
             reports: node.publisher(&ns.lockstep_done())?,
             name: FixedStr::new(node.name()),
             stage,
@@ -170,7 +170,9 @@ pub enum Stages {
 /// The world's side: knows who takes part, hands out the turns, waits for the reports.
 #[derive(Debug)]
 pub struct Coordinator {
-    turns: Publisher<LockstepTurn>,
+    /// One per stage from 1: a turn wakes only its own stage's processes (one topic for all
+    /// woke every participant at every stage, 24 wake-ups a tick for 6 useful ones).
+    turns: Vec<Publisher<LockstepTurn>>,
     reports: Subscriber<LockstepDone>,
     members: BTreeMap<String, Member>,
     tick: u64,
@@ -183,7 +185,9 @@ impl Coordinator {
     pub fn new(node: &Node, expected: &[String]) -> Result<Self, LockstepError> {
         let ns = node.namespace();
         Ok(Self {
-            turns: node.publisher(&ns.lockstep_turn())?,
+            turns: (1..=LAST_STAGE)
+                .map(|stage| node.publisher(&ns.lockstep_turn(stage)))
+                .collect::<Result<_, _>>()?,
             reports: node.waking_subscriber(&ns.lockstep_done())?,
             members: expected
                 .iter()
@@ -279,7 +283,7 @@ impl Coordinator {
             if !self.members.values().any(in_stage) {
                 continue;
             }
-            self.turns.publish_stamped(
+            self.turns[usize::from(stage - 1)].publish_stamped(
                 &LockstepTurn {
                     tick,
                     sim_time_ns,

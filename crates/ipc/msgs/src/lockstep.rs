@@ -14,9 +14,10 @@ use crate::{qos, FixedStr, Header};
 pub const STAGE_WORLD: u8 = 0;
 /// Driver hosts (and the host arm's driver): feedback in, setpoints to the world.
 pub const STAGE_DRIVERS: u8 = 1;
-/// The kinematics process.
+/// The kinematics process, and beside it the dynamics process woken by the module states (the
+/// default): neither reads what the other publishes.
 pub const STAGE_KINEMATICS: u8 = 2;
-/// The dynamics process (reads the kinematics of the same tick).
+/// The dynamics process when it reads the kinematics of the same tick (`--trigger kinematics`).
 pub const STAGE_DYNAMICS: u8 = 3;
 /// The task runner of `pbt launch` (plan requests, gripper commands, step checks).
 pub const STAGE_TASKS: u8 = 4;
@@ -42,7 +43,8 @@ pub enum LockstepReport {
 }
 
 message! {
-    /// Whose turn it is, on `pbt/<arm>/lockstep/turn` (latest value; only the world publishes).
+    /// Whose turn it is, on `pbt/<arm>/lockstep/turn/<stage>` (latest value; only the world
+    /// publishes).
     #[derive(Default)]
     pub struct LockstepTurn = "pbt::LockstepTurn.v1", qos = qos::LATEST_VALUE;
     {

@@ -161,9 +161,10 @@ impl Namespace {
         self.topic("world/state")
     }
 
-    /// `pbt/<arm>/lockstep/turn`: whose turn it is in a lockstep run.
-    pub fn lockstep_turn(&self) -> Topic<crate::LockstepTurn> {
-        self.topic("lockstep/turn")
+    /// `pbt/<arm>/lockstep/turn/<stage>`: whose turn it is in a lockstep run, one topic per
+    /// stage (`STAGE_*`), so that a turn wakes only the processes whose turn it is.
+    pub fn lockstep_turn(&self, stage: u8) -> Topic<crate::LockstepTurn> {
+        self.topic(&format!("lockstep/turn/{stage}"))
     }
 
     /// `pbt/<arm>/lockstep/done`: the participants' reports in a lockstep run.

@@ -540,7 +540,7 @@ mod tests {
         assert_eq!(r.dir("module/2/command"), Some(Dir::In));
         assert_eq!(r.dir("host/command"), None);
         assert_eq!(
-            r.dir("lockstep/turn"),
+            r.dir("lockstep/turn/1"),
             None,
             "a lockstep clock never crosses"
         );

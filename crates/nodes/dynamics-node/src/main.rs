@@ -55,7 +55,12 @@ fn run(args: Args) -> Result<()> {
     let node = pbt_ipc::Node::new(&ns, "dynamics")?;
     node.set_wait_strategy(args.node.wait);
     if args.node.lockstep {
-        node.set_lockstep(pbt_msgs::STAGE_DYNAMICS);
+        // Woken by the module states, it reads nothing the kinematics process publishes: both
+        // take their turn in one stage, side by side on two cores.
+        node.set_lockstep(match args.trigger {
+            Trigger::States => pbt_msgs::STAGE_KINEMATICS,
+            Trigger::Kinematics => pbt_msgs::STAGE_DYNAMICS,
+        });
     }
     // What the gripper holds loads the arm: the payload follows the gripper's state.
     let gripper = node.subscriber(&ns.gripper_state())?;

@@ -555,7 +555,7 @@ fn spawning_without_a_display_is_a_clear_error() {
 
 #[test]
 fn a_destination_is_required() {
-    let (ns, _dir) = unique("nosink");
+    let (ns, dir) = unique("nosink");
     let mut child = Command::new(LOGGER)
         .args([
             "--config",
@@ -578,4 +578,5 @@ fn a_destination_is_required() {
         err.contains("--save run.rrd, --spawn or --connect"),
         "{err}"
     );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -168,11 +168,14 @@ pub fn rerun(
     // Ticks (from the recorder's own turns), inputs by the tick that took them, and the
     // recorded outputs.
     let mut ticks: BTreeMap<u64, u64> = BTreeMap::new();
+    let recorder_turns = format!("lockstep/turn/{STAGE_RECORDER}");
     let mut by_time: BTreeMap<u64, Vec<Input>> = BTreeMap::new();
     let mut recorded: BTreeMap<String, (String, Vec<Vec<u8>>)> = BTreeMap::new();
     for s in recording.samples() {
         let s = s?;
-        if s.topic == "lockstep/turn" {
+        // `lockstep/turn/<stage>` (recordings before the turns had a topic per stage: one
+        // `lockstep/turn` of every stage).
+        if s.topic == recorder_turns || s.topic == "lockstep/turn" {
             let t: LockstepTurn = s.decode()?;
             if t.stage == STAGE_RECORDER {
                 ticks.insert(t.tick, t.sim_time_ns);
