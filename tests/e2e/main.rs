@@ -1316,7 +1316,7 @@ fn lockstep_demo(
     record_ipc: Option<&std::path::Path>,
 ) -> (String, BTreeMap<u64, String>, Vec<String>) {
     let ns = namespace(tag);
-    // Alone: a lockstep run goes flat out (a core's worth of processes), and the loaded one
+    // Alone: a lockstep run goes flat out (a core's worth of processes or more), and the loaded one
     // adds busy threads; beside them other tests' free-running launches missed their
     // deadlines (a world silent for 100 ms).
     let mut args = vec!["--namespace", &ns, "--rerun", "off", "--lockstep"];

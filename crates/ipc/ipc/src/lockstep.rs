@@ -1,9 +1,10 @@
 //! Lockstep runs: the world process is the clock. It steps once per tick, then hands out the
-//! tick's turns stage by stage (`pbt_msgs::STAGE_*`) on `lockstep/turn/<stage>`, and moves on only when
-//! every participant of the stage has reported its turn over on `lockstep/done`. A participant's
-//! clock ([`pbt_model::clock::monotonic_ns`]) is the tick's simulated time during its turn, so
-//! stamps, ages and timeouts are those of the simulation, not of the machine: two runs with the
-//! same inputs publish the same samples bit for bit, however loaded the machine is.
+//! tick's turns stage by stage (`pbt_msgs::STAGE_*`), each on its own `lockstep/turn/<stage>`,
+//! and moves on only when every participant of the stage has reported its turn over on
+//! `lockstep/done`. A participant's clock ([`pbt_model::clock::monotonic_ns`]) is the tick's
+//! simulated time during its turn, so stamps, ages and timeouts are those of the simulation, not
+//! of the machine: two runs with the same inputs publish the same samples bit for bit, however
+//! loaded the machine is.
 //!
 //! A participant is any node whose loop runs through [`Node::run_cycle`] or
 //! [`crate::arm::run_on_samples`] after [`Node::set_lockstep`]; the task runner of `pbt launch`
@@ -65,7 +66,7 @@ pub struct Participant {
     name: FixedStr<48>,
     stage: u8,
     last_tick: u64,
-    /// When the last join was sent, until the first turn (of any stage) is seen.
+    /// When the last join was sent, until the first turn of its stage is seen.
     joined_at: Option<Instant>,
 }
 
@@ -175,6 +176,9 @@ pub struct Coordinator {
     turns: Vec<Publisher<LockstepTurn>>,
     reports: Subscriber<LockstepDone>,
     members: BTreeMap<String, Member>,
+    /// Names that asked to join without being expected: told once (they repeat their join
+    /// until a turn of their stage comes, which for them is never).
+    strangers: std::collections::BTreeSet<String>,
     tick: u64,
     /// How long a stage may take before [`Coordinator::run_stages`] names who it waits for.
     pub report_after: Duration,
@@ -193,6 +197,7 @@ impl Coordinator {
                 .iter()
                 .map(|n| (n.clone(), Member::default()))
                 .collect(),
+            strangers: Default::default(),
             tick: 0,
             report_after: Duration::from_secs(5),
         })
@@ -207,7 +212,7 @@ impl Coordinator {
             let name = r.participant.as_str().to_string();
             let tick = self.tick;
             let Some(m) = self.members.get_mut(&name) else {
-                if r.report() == Some(LockstepReport::Join) {
+                if r.report() == Some(LockstepReport::Join) && self.strangers.insert(name.clone()) {
                     notice(format!(
                         "{name} asked to join, but it is not one of the run's participants: ignored"
                     ));

@@ -28,7 +28,9 @@ fn each_stage_reads_the_stages_before_it_of_the_same_tick_under_load() {
     let arm = unique_arm("lockstep-order");
     let ns = Namespace::new(&arm).unwrap();
     let coordinator_node = quiet_node(&ns, "world");
-    let expected: Vec<String> = ["first", "second", "third"].map(String::from).into();
+    let expected: Vec<String> = ["first", "second", "beside", "third"]
+        .map(String::from)
+        .into();
     let mut coordinator = Coordinator::new(&coordinator_node, &expected).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     // Two busy threads: the participants are preempted at random points of their turns.
@@ -92,19 +94,45 @@ fn each_stage_reads_the_stages_before_it_of_the_same_tick_under_load() {
             },
         );
     });
-    // Stage 3 (a participant of its own): what it saw of module 2 at each turn.
+    // Stage 2 too, beside `second` (as the dynamics process beside the kinematics): module 3's
+    // φ = module 1's φ + 0.25.
+    let ns2b = ns.clone();
+    let beside = thread::spawn(move || {
+        let node = quiet_node(&ns2b, "beside");
+        let input = node.subscriber(&ns2b.module_state(1).unwrap()).unwrap();
+        let out = node.publisher(&ns2b.module_state(3).unwrap()).unwrap();
+        let mut turns = Participant::join(&node, 2).unwrap();
+        for _ in 0..TICKS {
+            match turns.wait_turn(&node, Duration::from_secs(10)).unwrap() {
+                Wait::Turn(t) => {
+                    if let Some(v) = input.latest_value().unwrap() {
+                        out.publish(&ModuleState {
+                            phi_rad: v.phi_rad + 0.25,
+                            ..ModuleState::default()
+                        })
+                        .unwrap();
+                    }
+                    turns.done(t.tick).unwrap();
+                }
+                other => panic!("no turn: {other:?}"),
+            }
+        }
+    });
+    // Stage 3 (a participant of its own): what it saw of modules 2 and 3 at each turn.
     let ns3 = ns.clone();
     let (tx, rx) = mpsc::channel();
     let third = thread::spawn(move || {
         let node = quiet_node(&ns3, "third");
         let input = node.subscriber(&ns3.module_state(2).unwrap()).unwrap();
+        let input_b = node.subscriber(&ns3.module_state(3).unwrap()).unwrap();
         let mut turns = Participant::join(&node, 3).unwrap();
         let mut seen = Vec::new();
         while seen.len() < TICKS as usize {
             match turns.wait_turn(&node, Duration::from_secs(10)).unwrap() {
                 Wait::Turn(t) => {
                     let v = input.latest_value().unwrap().map(|v| v.phi_rad);
-                    seen.push((t.tick, t.sim_time_ns, v));
+                    let b = input_b.latest_value().unwrap().map(|v| v.phi_rad);
+                    seen.push((t.tick, t.sim_time_ns, v, b));
                     // The process clock reads the turn's time.
                     assert_eq!(pbt_msgs::monotonic_ns(), t.sim_time_ns.max(1));
                     turns.done(t.tick).unwrap();
@@ -143,12 +171,13 @@ fn each_stage_reads_the_stages_before_it_of_the_same_tick_under_load() {
     let seen = rx.recv_timeout(Duration::from_secs(30)).unwrap();
     third.join().unwrap();
     first.join().unwrap();
-    // Every turn of stage 3 saw stage 2's value of its own tick: φ = tick + 0.5.
+    // Every turn of stage 3 saw both stage-2 values of its own tick: φ = tick + 0.5 and + 0.25.
     assert_eq!(seen.len(), TICKS as usize);
-    for (i, (t, ns, v)) in seen.iter().enumerate() {
+    for (i, (t, ns, v, b)) in seen.iter().enumerate() {
         assert_eq!(*t, i as u64 + 1);
         assert_eq!(*ns, 1_000_000_000 + t * 1_000_000);
         assert_eq!(*v, Some(*t as f64 + 0.5), "tick {t}");
+        assert_eq!(*b, Some(*t as f64 + 0.25), "tick {t}");
     }
     // Stage 1 ran its 400 cycles and left: the clock held at the next tick (the others' turns
     // of tick 400 had been given).
@@ -172,6 +201,7 @@ fn each_stage_reads_the_stages_before_it_of_the_same_tick_under_load() {
         "{notices:?}"
     );
     second.join().unwrap();
+    beside.join().unwrap();
     stop.store(true, Ordering::Relaxed);
     for b in busy {
         b.join().unwrap();
@@ -215,6 +245,29 @@ fn a_repeated_join_is_not_a_restart_but_a_new_process_is() {
         .unwrap();
     assert_eq!(ran, Stages::Done);
     assert!(notices.borrow().is_empty(), "{notices:?}");
+    // A process the run does not expect repeats its join (no turn of its stage ever comes):
+    // the world says so once.
+    let stranger = quiet_node(&ns, "stranger");
+    let stranger_reports = stranger.publisher(&ns.lockstep_done()).unwrap();
+    for _ in 0..3 {
+        stranger_reports
+            .publish(&LockstepDone {
+                participant: FixedStr::new("stranger"),
+                ..report(LockstepReport::Join, 0)
+            })
+            .unwrap();
+    }
+    coordinator.poll(&mut notice).unwrap();
+    let told: Vec<String> = notices
+        .borrow()
+        .iter()
+        .filter(|n| n.contains("stranger asked to join"))
+        .cloned()
+        .collect();
+    assert_eq!(told.len(), 1, "{notices:?}");
+    notices.borrow_mut().clear();
+    drop(stranger_reports);
+    drop(stranger);
     // The process restarts: a new publisher, whose first join carries sequence 1.
     drop(reports);
     drop(first);

@@ -128,13 +128,24 @@ fn far_commands_reach_the_arm_only_when_allowed() {
         let _b = bridges(&ns_name, &["module/*/command"], &dir);
         let _r = far_replay(&ns_name, &file);
         // Zenoh's session and the far side's look for the replay's new service take a few
-        // seconds on a loaded machine: wait for the first command, then count for 3 s.
+        // seconds on a loaded machine: wait for the first command, then for 100. (How fast they
+        // cross is the bridge bench's to measure. This test fails when the bug of issue 16 hits:
+        // in 4 of 27 runs here the allowed commands did not cross for a minute, or 7–28 did,
+        // every relay open on both sides, whether iceoryx2's debug assertions were on or off.)
         let end = Instant::now() + Duration::from_secs(30);
         let mut seen = Vec::new();
         while seen.is_empty() && Instant::now() < end {
             seen = commands_within(&commands, Duration::from_millis(100));
         }
-        seen.extend(commands_within(&commands, Duration::from_secs(3)));
+        let first = Instant::now();
+        while seen.len() < 100 && Instant::now() < end + Duration::from_secs(30) {
+            seen.extend(commands_within(&commands, Duration::from_millis(100)));
+        }
+        eprintln!(
+            "{} commands crossed in {:.1} s from the first one on",
+            seen.len(),
+            first.elapsed().as_secs_f64()
+        );
         assert!(
             seen.len() >= 100,
             "{} commands crossed\n{}",
