@@ -130,8 +130,8 @@ fn far_commands_reach_the_arm_only_when_allowed() {
         // Zenoh's session and the far side's look for the replay's new service take a few
         // seconds on a loaded machine: wait for the first command, then for 100. (How fast they
         // cross is the bridge bench's to measure. This test fails when the bug of issue 16 hits:
-        // in 4 of 27 runs here the allowed commands did not cross for a minute, or 7–28 did,
-        // every relay open on both sides, whether iceoryx2's debug assertions were on or off.)
+        // in 5 of 22 runs here none or 7–28 of the allowed commands crossed, every relay open on
+        // both sides, whether iceoryx2's debug assertions were on or off.)
         let end = Instant::now() + Duration::from_secs(30);
         let mut seen = Vec::new();
         while seen.is_empty() && Instant::now() < end {
