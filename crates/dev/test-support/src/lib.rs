@@ -31,11 +31,6 @@ impl TempDir {
         TempDir(path)
     }
 
-    /// The folder.
-    pub fn path(&self) -> &Path {
-        &self.0
-    }
-
     /// A path inside the folder.
     pub fn join(&self, name: impl AsRef<Path>) -> PathBuf {
         self.0.join(name)
