@@ -8,7 +8,7 @@ pub mod pinocchio;
 pub mod process;
 
 pub use process::{
-    alive, bin_dir, free_port, kill9, load_slot, namespace, output_in_slot, shm_files, term,
+    alive, bin_dir, free_port, kill9, load_slot, namespace, output_in_slot, shm_files, stop, term,
     Launcher, LoadSlot,
 };
 

@@ -268,3 +268,19 @@ pub fn kill9(pid: u32) {
         libc::kill(pid as libc::pid_t, libc::SIGKILL);
     }
 }
+
+/// Stops a child in order (SIGTERM), and with SIGKILL when it has not exited within `grace`:
+/// a hung child must fail its test, not hang it. Returns whether it exited on its own.
+pub fn stop(child: &mut Child, grace: Duration) -> bool {
+    term(child.id());
+    let end = Instant::now() + grace;
+    while Instant::now() < end {
+        if let Ok(Some(_)) = child.try_wait() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    false
+}

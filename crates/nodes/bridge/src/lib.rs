@@ -182,6 +182,23 @@ impl Routes {
     }
 }
 
+/// The configuration of the tunnel's own node: `config` with publishers that drop a sample
+/// for a full reader instead of waiting for it to make room.
+///
+/// The tunnel's ports on a service are a publisher and a subscriber in this process, and the
+/// readers of what the tunnel brings in (our relays) are drained by this process's loop too.
+/// iceoryx2's default (`RetryUntilDelivered`) on a service that does not overwrite (a command
+/// topic allowed in: lossless) made a burst of more arrivals than a reader holds wait for a
+/// reader that only this very thread empties: the bridge hung for good, and every later
+/// command was lost in the carrier's inbox. Dropped samples show as gaps in the sequence
+/// numbers, which the relay counts.
+fn link_config(config: &iceoryx2::config::Config) -> iceoryx2::config::Config {
+    let mut c = config.clone();
+    c.defaults.publish_subscribe.backpressure_strategy =
+        iceoryx2::prelude::BackpressureStrategy::DiscardData;
+    c
+}
+
 /// `pbt-link/<arm>/<dir>/<topic>`: the name a topic crosses under.
 pub fn tunnel_name(ns: &Namespace, outwards: bool, topic: &str) -> String {
     format!(
@@ -265,7 +282,7 @@ pub fn run(
     let link_name = format!("{}-link", opts.node_name);
     let link_node = NodeBuilder::new()
         .name(&NodeName::new(&link_name).map_err(|e| ipc_err(&e))?)
-        .config(&config)
+        .config(&link_config(&config))
         .create::<ipc::Service>()
         .map_err(|e| ipc_err(&e))?;
     let carrier = ZenohCarrier::create(zenoh).map_err(|e| BridgeError::Zenoh(e.to_string()))?;

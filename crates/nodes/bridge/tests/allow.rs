@@ -13,9 +13,20 @@ struct Kid(Child);
 
 impl Drop for Kid {
     fn drop(&mut self) {
-        pbt_test_support::term(self.0.id());
-        let _ = self.0.wait();
+        let _ = Command::new("kill")
+            .args(["-CONT", &self.0.id().to_string()])
+            .status();
+        if !pbt_test_support::stop(&mut self.0, Duration::from_secs(10)) {
+            eprintln!(
+                "pid {} did not stop within 10 s of SIGTERM: killed",
+                self.0.id()
+            );
+        }
     }
+}
+
+fn signal(pid: u32, sig: &str) {
+    let _ = Command::new("kill").args([sig, &pid.to_string()]).status();
 }
 
 /// The two bridges of `ns` (the far one on host `far`), both with `allow`, logging verbosely
@@ -125,13 +136,11 @@ fn far_commands_reach_the_arm_only_when_allowed() {
         );
     }
     {
-        let _b = bridges(&ns_name, &["module/*/command"], &dir);
+        let (arm, _far) = bridges(&ns_name, &["module/*/command"], &dir);
         let _r = far_replay(&ns_name, &file);
         // Zenoh's session and the far side's look for the replay's new service take a few
         // seconds on a loaded machine: wait for the first command, then for 100. (How fast they
-        // cross is the bridge bench's to measure. This test fails when the bug of issue 16 hits:
-        // in 5 of 22 runs here none or 7–28 of the allowed commands crossed, every relay open on
-        // both sides, whether iceoryx2's debug assertions were on or off.)
+        // cross is the bridge bench's to measure.)
         let end = Instant::now() + Duration::from_secs(30);
         let mut seen = Vec::new();
         while seen.is_empty() && Instant::now() < end {
@@ -156,6 +165,40 @@ fn far_commands_reach_the_arm_only_when_allowed() {
             seen.iter().all(|s| (1001..=1200).contains(s)),
             "sequence numbers not the far host's: {:?}",
             &seen[..seen.len().min(5)]
+        );
+        // The arm's bridge stopped three times for 150 ms while the far host keeps sending:
+        // each time it resumes, a carrier inbox full of commands (64) arrives at once, more
+        // than a reader of the command topic holds (32). The commands must keep crossing after
+        // it (they once did not: the tunnel waited for room only its own stopped loop makes).
+        for _ in 0..3 {
+            signal(arm.0.id(), "-STOP");
+            std::thread::sleep(Duration::from_millis(150));
+            signal(arm.0.id(), "-CONT");
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        let _ = commands_within(&commands, Duration::from_millis(100));
+        let resumed = Instant::now();
+        let end = resumed + Duration::from_secs(30);
+        let mut after = Vec::new();
+        while after.len() < 100 && Instant::now() < end {
+            after.extend(commands_within(&commands, Duration::from_millis(100)));
+        }
+        assert!(
+            after.len() >= 100,
+            "{} commands crossed after the arm's bridge stopped three times\n{}",
+            after.len(),
+            logs(&dir)
+        );
+        drop((arm, _far));
+        let log = std::fs::read_to_string(dir.join("arm.log")).unwrap_or_default();
+        eprintln!(
+            "after three stops, {} commands in {:.1} s; the arm's relay: {}",
+            after.len(),
+            resumed.elapsed().as_secs_f64(),
+            log.lines()
+                .find(|l| l.contains("in  module/1/command") && l.contains("relayed"))
+                .unwrap_or("(no summary)")
+                .trim()
         );
     }
     drop((state, commands, node));

@@ -19,8 +19,12 @@ impl Drop for Kid {
         let _ = Command::new("kill")
             .args(["-CONT", &self.0.id().to_string()])
             .status();
-        pbt_test_support::term(self.0.id());
-        let _ = self.0.wait();
+        if !pbt_test_support::stop(&mut self.0, Duration::from_secs(10)) {
+            eprintln!(
+                "pid {} did not stop within 10 s of SIGTERM: killed",
+                self.0.id()
+            );
+        }
     }
 }
 
