@@ -44,6 +44,10 @@ struct Args {
     /// of its own (`event`, `spin`, `hybrid[:µs]`); the baseline always sleeps on events.
     #[arg(long, value_delimiter = ',', default_value = "event")]
     wait: Vec<pbt_ipc::WaitStrategy>,
+    /// Also measure the two-hop path (`event`) without the kinematics process beside it: on a
+    /// launch every module state wakes it too, and on two cores it competes with the path.
+    #[arg(long)]
+    alone: bool,
     /// Where the node programs are (default: beside this program).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -125,6 +129,13 @@ fn main() -> Result<()> {
         .iter()
         .map(|w| ("states", *w, Measured::default()))
         .collect();
+    if args.alone {
+        paths.push((
+            "states-alone",
+            pbt_ipc::WaitStrategy::Event,
+            Measured::default(),
+        ));
+    }
     paths.push((
         "kinematics",
         pbt_ipc::WaitStrategy::Event,
@@ -147,6 +158,8 @@ fn main() -> Result<()> {
     for (trigger, wait, m) in &paths {
         let name = if *trigger == "states" {
             format!("state → dynamics → back (2 hops, --wait {wait})")
+        } else if *trigger == "states-alone" {
+            format!("state → dynamics → back (2 hops, --wait {wait}, no kinematics process)")
         } else {
             "state → kinematics → dynamics → back (3 hops, baseline, event)".to_string()
         };
@@ -178,14 +191,19 @@ fn main() -> Result<()> {
         }
     }
     let baseline = &paths[paths.len() - 1].2;
-    for (_, wait, m) in &paths[..paths.len() - 1] {
+    for (trigger, wait, m) in &paths[..paths.len() - 1] {
+        let alone = if *trigger == "states-alone" {
+            ", no kinematics process"
+        } else {
+            ""
+        };
         if let (Some(a), Some(b)) = (m.over_all(0.5), baseline.over_all(0.5)) {
             let p99 = match (m.over_all(0.99), baseline.over_all(0.99)) {
                 (Some(a), Some(b)) => format!("{:.2}×", b / a),
                 _ => "n/a (a path missed more than 1 %)".to_string(),
             };
             println!(
-                "  baseline / 2 hops with {wait}: p50 {:.2}×, p99 {p99}",
+                "  baseline / 2 hops with {wait}{alone}: p50 {:.2}×, p99 {p99}",
                 b / a
             );
         }
@@ -224,10 +242,15 @@ fn measure(
         .map(|k| Ok(node.publisher(&ns.module_state(k)?)?))
         .collect::<Result<Vec<_>>>()?;
     let mut children = Kill(Vec::new());
+    let alone = trigger == "states-alone";
+    let trigger = if alone { "states" } else { trigger };
     for (prog, extra) in [
         ("pbt-kinematics-node", None),
         ("pbt-dynamics-node", Some(trigger)),
     ] {
+        if alone && extra.is_none() {
+            continue;
+        }
         let path = bin.join(prog);
         let mut c = Command::new(&path);
         c.args([
