@@ -6,6 +6,7 @@
 //! the test fails, not skips, without it.
 
 use std::io::{BufRead, BufReader, Read};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
@@ -436,6 +437,9 @@ fn streams_to_a_running_viewer_and_saves_at_once() {
         .unwrap();
     let (_, vdir) = unique("viewer");
     let received = vdir.join("viewer.rrd");
+    // `rerun` from PyPI is a Python wrapper that runs the native viewer as its child: both in
+    // a process group of their own, signalled together (a SIGINT to the wrapper alone left the
+    // viewer running after the test).
     let mut viewer = Command::new("rerun")
         .args([
             "--port",
@@ -443,6 +447,7 @@ fn streams_to_a_running_viewer_and_saves_at_once() {
             "--save",
             received.to_str().unwrap(),
         ])
+        .process_group(0)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -460,17 +465,29 @@ fn streams_to_a_running_viewer_and_saves_at_once() {
         1000.0,
         &["--connect", &url],
     );
-    let _ = Command::new("kill")
-        .args(["-INT", &viewer.id().to_string()])
-        .status();
+    let group = format!("-{}", viewer.id());
+    let _ = Command::new("kill").args(["-INT", "--", &group]).status();
+    let group_alive = || {
+        Command::new("kill")
+            .args(["-0", "--", &group])
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
     let until = Instant::now() + Duration::from_secs(60);
-    while viewer.try_wait().unwrap().is_none() {
-        if Instant::now() > until {
-            let _ = viewer.kill();
+    while Instant::now() < until {
+        // Reaps the wrapper, so that only live members keep the group.
+        let _ = viewer.try_wait();
+        if !group_alive() {
             break;
         }
         std::thread::sleep(Duration::from_millis(50));
     }
+    // Whatever of the group is still there after a minute.
+    let _ = Command::new("kill")
+        .args(["-KILL", "--", &group])
+        .stderr(Stdio::null())
+        .status();
     let _ = viewer.wait();
     python_checks(&r.rrd, &r.published, &r.summary_path);
     python_checks(&received, &r.published, &r.summary_path);
