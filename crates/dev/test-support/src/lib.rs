@@ -9,7 +9,7 @@ pub mod process;
 
 pub use process::{
     alive, bin_dir, free_port, kill9, load_slot, namespace, output_in_slot, shm_files, stop, term,
-    Launcher, LoadSlot,
+    Launcher, LoadSlot, StopOnDrop,
 };
 
 use std::path::{Path, PathBuf};

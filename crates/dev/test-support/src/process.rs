@@ -284,3 +284,22 @@ pub fn stop(child: &mut Child, grace: Duration) -> bool {
     let _ = child.wait();
     false
 }
+
+/// A child process a test owns, stopped when dropped: SIGCONT (a test may have stopped it),
+/// then [`stop`] with 10 s of grace.
+pub struct StopOnDrop(pub Child);
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on the pid of a child this value owns.
+        unsafe {
+            libc::kill(self.0.id() as libc::pid_t, libc::SIGCONT);
+        }
+        if !stop(&mut self.0, Duration::from_secs(10)) {
+            eprintln!(
+                "pid {} did not stop within 10 s of SIGTERM: killed",
+                self.0.id()
+            );
+        }
+    }
+}

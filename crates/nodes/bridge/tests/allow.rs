@@ -5,25 +5,10 @@
 use pbt_ipc::Node;
 use pbt_mcap::McapWriter;
 use pbt_msgs::{ModuleCommand, ModuleState, Namespace};
+use pbt_test_support::StopOnDrop as Kid;
 use pbt_test_support::{bin_dir, free_port, namespace, shm_files};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-struct Kid(Child);
-
-impl Drop for Kid {
-    fn drop(&mut self) {
-        let _ = Command::new("kill")
-            .args(["-CONT", &self.0.id().to_string()])
-            .status();
-        if !pbt_test_support::stop(&mut self.0, Duration::from_secs(10)) {
-            eprintln!(
-                "pid {} did not stop within 10 s of SIGTERM: killed",
-                self.0.id()
-            );
-        }
-    }
-}
 
 fn signal(pid: u32, sig: &str) {
     let _ = Command::new("kill").args([sig, &pid.to_string()]).status();

@@ -6,27 +6,12 @@
 use pbt_ipc::Node;
 use pbt_mcap::Recording;
 use pbt_msgs::{ModuleState, Namespace};
+use pbt_test_support::StopOnDrop as Kid;
 use pbt_test_support::{bin_dir, free_port, namespace, shm_files};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-struct Kid(Child);
-
-impl Drop for Kid {
-    fn drop(&mut self) {
-        let _ = Command::new("kill")
-            .args(["-CONT", &self.0.id().to_string()])
-            .status();
-        if !pbt_test_support::stop(&mut self.0, Duration::from_secs(10)) {
-            eprintln!(
-                "pid {} did not stop within 10 s of SIGTERM: killed",
-                self.0.id()
-            );
-        }
-    }
-}
 
 fn signal(pid: u32, sig: &str) {
     let ok = Command::new("kill")
