@@ -42,6 +42,31 @@ fn reference(args: &[&str]) -> Vec<Value> {
     results(&run(Command::new(python()).arg(script).args(args)))
 }
 
+/// [`reference`] started, not waited for: the NumPy reference takes ~15 s a run in the cavity
+/// test, several of them run side by side on the cores while ours run.
+fn spawn_reference(args: &[&str]) -> std::process::Child {
+    let script = format!("{ROOT}/tools/workspace-ref/workspace_ref.py");
+    Command::new(python())
+        .arg(script)
+        .args(args)
+        .current_dir(ROOT)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The results of a [`spawn_reference`] run, which must have succeeded.
+fn reference_results(child: std::process::Child, args: &[&str]) -> Vec<Value> {
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "workspace_ref.py {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    results(&out)
+}
+
 fn assert_same(ours: &[Value], theirs: &[Value]) {
     assert_eq!(ours.len(), theirs.len());
     for (a, b) in ours.iter().zip(theirs) {
@@ -78,12 +103,25 @@ fn two_unit_reference_counts_match_the_independent_implementation() {
 /// modes and the host alone.
 #[test]
 fn cavity_reference_counts_match_the_independent_implementation() {
-    for (ours_sampling, theirs) in [
+    let samplings = [
         ("uniform", None),
         ("focused:over_gap", Some("over_gap")),
         ("focused:over_gap_tilted", Some("over_gap_tilted")),
         ("focused:into_mouth", Some("into_mouth")),
-    ] {
+    ];
+    let reference_args = |theirs: Option<&'static str>| {
+        let mut args = vec!["--arm", "ur5", "--scene", "cavity_open,cavity_compact"];
+        args.extend(["--modes", "P,B,host"]);
+        if let Some(f) = theirs {
+            args.extend(["--focused", f]);
+        }
+        args
+    };
+    let references: Vec<_> = samplings
+        .iter()
+        .map(|(_, theirs)| spawn_reference(&reference_args(*theirs)))
+        .collect();
+    for ((ours_sampling, theirs), reference) in samplings.into_iter().zip(references) {
         let ours = results(&run(Command::new(env!("CARGO_BIN_EXE_pbt")).args([
             "workspace",
             "--config",
@@ -98,12 +136,8 @@ fn cavity_reference_counts_match_the_independent_implementation() {
             ours_sampling,
             "--json",
         ])));
-        let mut args = vec!["--arm", "ur5", "--scene", "cavity_open,cavity_compact"];
-        args.extend(["--modes", "P,B,host"]);
-        if let Some(f) = theirs {
-            args.extend(["--focused", f]);
-        }
-        assert_same(&ours, &reference(&args));
+        let args = reference_args(theirs);
+        assert_same(&ours, &reference_results(reference, &args));
         if ours_sampling == "focused:over_gap" {
             // Over the gap, only the bending wrist gets into the cavity (Fig. 8E).
             for r in &ours {
