@@ -315,7 +315,10 @@ proptest! {
         let m: ModeString = m.parse().unwrap();
         let q = q_for(&spec, &m, &u);
         let target = arm.ee(&q, &m).unwrap();
-        let opts = NumericIkOptions { seed, ..Default::default() };
+        // 200 random starts: a target with a prismatic unit close to full stretch (θ → 0,
+        // where its length stops changing with θ) is missed by the default 40 now and then
+        // (`near_stretch_targets_need_more_starts`).
+        let opts = NumericIkOptions { seed, restarts: 200, ..Default::default() };
         let s = arm.ik_numeric(&target, &m, &opts).unwrap();
         prop_assert!(s.residual_m <= 1e-6);
         prop_assert!((arm.ee(&s.q, &m).unwrap() - target).norm() <= 1e-6);
@@ -461,4 +464,38 @@ proptest! {
             "{} vs {} (det {})", ours, det.max(0.0).sqrt(), det
         );
     }
+}
+
+/// A case the property test above once drew: both prismatic units at θ = 0.063 rad, near full
+/// stretch. From the middle of its range a start's steps toward θ = 0 shrink with sin(θ/2), and
+/// the default 40 random starts ended 2.06 cm away (seed 467); 200 reach it.
+#[test]
+fn near_stretch_targets_need_more_starts() {
+    let spec = ArmSpec::from_units(
+        "t",
+        vec![
+            UnitSpec::from_size(Size::Large),
+            UnitSpec::from_size(Size::Medium),
+            UnitSpec::from_size(Size::Medium),
+            UnitSpec::from_size(Size::Small),
+        ],
+    );
+    let arm = Arm::new(&spec);
+    let m: ModeString = "BBPP".parse().unwrap();
+    let u = [
+        0.6276652498393833,
+        0.9687644854202658,
+        0.5219251070099338,
+        0.7922762839329996,
+    ];
+    let u: Vec<f64> = u.iter().copied().chain([0.02; 4]).collect();
+    let target = arm.ee(&q_for(&spec, &m, &u), &m).unwrap();
+    let opts = NumericIkOptions {
+        seed: 467,
+        restarts: 200,
+        ..Default::default()
+    };
+    let s = arm.ik_numeric(&target, &m, &opts).unwrap();
+    assert!(s.residual_m <= 1e-6, "{}", s.residual_m);
+    assert!((arm.ee(&s.q, &m).unwrap() - target).norm() <= 1e-6);
 }
