@@ -253,6 +253,12 @@ fn mode_strategy(n: usize) -> impl Strategy<Value = String> {
 }
 
 /// q within limits for the modes.
+/// Large, medium, medium, small: the numeric IK's test arm.
+fn four_units() -> ArmSpec {
+    let sizes = [Size::Large, Size::Medium, Size::Medium, Size::Small];
+    ArmSpec::from_units("t", sizes.into_iter().map(UnitSpec::from_size).collect())
+}
+
 fn q_for(spec: &ArmSpec, m: &ModeString, u: &[f64]) -> Vec<f64> {
     let (lo, hi) = spec.joint_ranges(m);
     lo.iter()
@@ -310,7 +316,7 @@ proptest! {
 
     #[test]
     fn numeric_ik_reaches_fk_targets(m in mode_strategy(4), u in proptest::collection::vec(0.02f64..0.98, 8), seed in 0u64..1000) {
-        let spec = ArmSpec::from_units("t", vec![UnitSpec::from_size(Size::Large), UnitSpec::from_size(Size::Medium), UnitSpec::from_size(Size::Medium), UnitSpec::from_size(Size::Small)]);
+        let spec = four_units();
         let arm = Arm::new(&spec);
         let m: ModeString = m.parse().unwrap();
         let q = q_for(&spec, &m, &u);
@@ -471,15 +477,7 @@ proptest! {
 /// the default 40 random starts ended 2.06 cm away (seed 467); 200 reach it.
 #[test]
 fn near_stretch_targets_need_more_starts() {
-    let spec = ArmSpec::from_units(
-        "t",
-        vec![
-            UnitSpec::from_size(Size::Large),
-            UnitSpec::from_size(Size::Medium),
-            UnitSpec::from_size(Size::Medium),
-            UnitSpec::from_size(Size::Small),
-        ],
-    );
+    let spec = four_units();
     let arm = Arm::new(&spec);
     let m: ModeString = "BBPP".parse().unwrap();
     let u = [
