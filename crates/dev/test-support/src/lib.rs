@@ -8,8 +8,8 @@ pub mod pinocchio;
 pub mod process;
 
 pub use process::{
-    alive, bin_dir, free_port, kill9, load_slot, namespace, output_in_slot, shm_files, stop, term,
-    Launcher, LoadSlot, StopOnDrop,
+    alive, bin_dir, free_port, kill9, load_slot, namespace, output_in_slot, resume, shm_files,
+    stop, suspend, term, Launcher, LoadSlot, StopOnDrop,
 };
 
 use std::path::{Path, PathBuf};

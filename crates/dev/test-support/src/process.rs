@@ -253,20 +253,30 @@ pub fn alive(pid: u32) -> bool {
     pbt_ipc::process_alive(pid)
 }
 
+/// Sends `sig` to `pid`; false when kill(2) refused (no such process).
+fn send(pid: u32, sig: libc::c_int) -> bool {
+    // SAFETY: kill(2) on a pid this test started or read from the launcher's output.
+    unsafe { libc::kill(pid as libc::pid_t, sig) == 0 }
+}
+
 /// Sends SIGTERM (an orderly stop).
 pub fn term(pid: u32) {
-    // SAFETY: kill(2) on a pid this test started or read from the launcher's output.
-    unsafe {
-        libc::kill(pid as libc::pid_t, libc::SIGTERM);
-    }
+    send(pid, libc::SIGTERM);
 }
 
 /// Sends SIGKILL.
 pub fn kill9(pid: u32) {
-    // SAFETY: kill(2) on a pid this test started or read from the launcher's output.
-    unsafe {
-        libc::kill(pid as libc::pid_t, libc::SIGKILL);
-    }
+    send(pid, libc::SIGKILL);
+}
+
+/// Suspends a process (SIGSTOP), as a stall of the machine would; panics if it is gone.
+pub fn suspend(pid: u32) {
+    assert!(send(pid, libc::SIGSTOP), "SIGSTOP {pid}");
+}
+
+/// Resumes a [`suspend`]ed process (SIGCONT); panics if it is gone.
+pub fn resume(pid: u32) {
+    assert!(send(pid, libc::SIGCONT), "SIGCONT {pid}");
 }
 
 /// Stops a child in order (SIGTERM), and with SIGKILL when it has not exited within `grace`:
@@ -291,10 +301,7 @@ pub struct StopOnDrop(pub Child);
 
 impl Drop for StopOnDrop {
     fn drop(&mut self) {
-        // SAFETY: kill(2) on the pid of a child this value owns.
-        unsafe {
-            libc::kill(self.0.id() as libc::pid_t, libc::SIGCONT);
-        }
+        send(self.0.id(), libc::SIGCONT);
         if !stop(&mut self.0, Duration::from_secs(10)) {
             eprintln!(
                 "pid {} did not stop within 10 s of SIGTERM: killed",

@@ -10,10 +10,6 @@ use pbt_test_support::{bin_dir, free_port, namespace, shm_files};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn signal(pid: u32, sig: &str) {
-    let _ = Command::new("kill").args([sig, &pid.to_string()]).status();
-}
-
 /// The two bridges of `ns` (the far one on host `far`), both with `allow`, logging verbosely
 /// into `logs` (`arm.log`, `far.log`).
 fn bridges(ns: &str, allow: &[&str], logs: &std::path::Path) -> (Kid, Kid) {
@@ -156,9 +152,9 @@ fn far_commands_reach_the_arm_only_when_allowed() {
         // than a reader of the command topic holds (32). The commands must keep crossing after
         // it (they once did not: the tunnel waited for room only its own stopped loop makes).
         for _ in 0..3 {
-            signal(arm.0.id(), "-STOP");
+            pbt_test_support::suspend(arm.0.id());
             std::thread::sleep(Duration::from_millis(150));
-            signal(arm.0.id(), "-CONT");
+            pbt_test_support::resume(arm.0.id());
             std::thread::sleep(Duration::from_millis(300));
         }
         let _ = commands_within(&commands, Duration::from_millis(100));

@@ -13,14 +13,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-fn signal(pid: u32, sig: &str) {
-    let ok = Command::new("kill")
-        .args([sig, &pid.to_string()])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(ok, "kill {sig} {pid}");
-}
-
 #[test]
 fn a_stopped_bridge_catches_up_without_losing_a_module_state() {
     let ns_name = namespace("stall");
@@ -127,9 +119,9 @@ fn a_stopped_bridge_catches_up_without_losing_a_module_state() {
         .unwrap();
     std::thread::sleep(Duration::from_millis(700));
     for _ in 0..3 {
-        signal(arm.0.id(), "-STOP");
+        pbt_test_support::suspend(arm.0.id());
         std::thread::sleep(Duration::from_millis(150));
-        signal(arm.0.id(), "-CONT");
+        pbt_test_support::resume(arm.0.id());
         std::thread::sleep(Duration::from_millis(700));
     }
     let said = recorder.wait_with_output().unwrap();
